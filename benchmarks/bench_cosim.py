@@ -1,14 +1,16 @@
 """Benchmark: the baseline co-simulated through the FMUs against the same loop in-process, and
 sweep throughput with 2 workers against 1.  Ratios are measured in one run (noisy machines).
 
-    python benchmarks/bench_cosim.py [--t-end 20] [--repeat 3] [--sweep-runs 8] [--fmu-dir DIR]
+    python benchmarks/bench_cosim.py [--t-end 20] [--repeat 5] [--sweep-runs 18] [--fmu-dir DIR]
 
 1. Overhead: the nominal baseline (servo drive, ZV shaper tuned to the stick mode, so both
    FMUs are in the loop; and unshaped through the wiper FMU alone, and unshaped through both
    with the InputShaper as identity) co-simulated by ``scenarios.master.CoSimulation`` against
    ``scenarios.runner.InProcess`` (WiperStepper + StreamingShaper, the same steps and
-   recording).  Best of ``--repeat`` wall times each; overhead = FMU / in-process; real-time
-   factor = simulated / wall time.  Targets: overhead <= 1.5x, real-time factor >= 10.
+   recording).  ``--repeat`` in-process and FMU runs, alternating (a slow spell of the machine
+   hits both); overhead = best FMU wall time / best in-process wall time (also the median of
+   the ratios of the pairs); real-time factor = simulated / best FMU wall time.  Targets:
+   overhead <= 1.5x, real-time factor >= 10.
 2. Sweep throughput: ``--sweep-runs`` runs of the arm-force study (full length) with 1 worker
    (in this process, as ``--workers 1`` runs) and with a pool of 2 workers (pool start-up and
    FMU instantiation included); target >= 1.7x.
@@ -18,69 +20,70 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _fmus import built_fmus  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 from scenarios import runner, schema  # noqa: E402
-from scenarios.cli import ensure_fmus  # noqa: E402
 from scenarios.master import CoSimulation  # noqa: E402
 from scenarios.sweep import BackendSpec, run_many  # noqa: E402
 
 
-def best_of(fn, repeat):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-end", type=float, default=20.0)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--dt", type=float, default=None, help="communication step (default: the scenarios' 1e-3 s)")
     ap.add_argument("--sweep-runs", type=int, default=18, help="default: the whole arm-force study (18 runs)")
     ap.add_argument("--fmu-dir", type=Path, default=None, help="default: build into a temporary folder")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
 
-    tmp = None
-    fmu_dir = args.fmu_dir
-    if fmu_dir is None:
-        tmp = tempfile.TemporaryDirectory(prefix="bench-cosim-")
-        fmu_dir = Path(tmp.name)
-    fmus = ensure_fmus(fmu_dir, log=lambda m: print(m, file=sys.stderr))
+    with built_fmus(args.fmu_dir, "bench-cosim-") as fmus:
+        return run(args, fmus)
+
+
+def run(args, fmus) -> int:
     over = [f"time.t_end={args.t_end}"] + ([f"time.dt={args.dt}"] if args.dt else [])
     shaped = runner.resolve(schema.load_scenario("shaped_zv", over))
     base = runner.resolve(schema.load_scenario("baseline", over))
     fig = {"t_end_s": args.t_end, "dt_s": base.dt, "cpu_count": os.cpu_count(), "loadavg_start": os.getloadavg()}
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start (other processes make the ratios noisy)")
     print(f"baseline {args.t_end:g} s at dt = {base.dt:g} s ({base.n_steps} communication steps), "
-          f"wiper substep {base.wiper_parameters().max_substep_s:g} s; best of {args.repeat}")
+          f"wiper substep {base.wiper_parameters().max_substep_s:g} s; {args.repeat} alternating pairs of runs")
     inproc = runner.InProcess()
-    rows = []
     for label, spec, always in (("shaped (ZV), 2 FMUs", shaped, False),
                                 ("unshaped, 2 FMUs (shaper = identity)", base, True),
                                 ("unshaped, wiper FMU only", base, False)):
-        w_in, r_in = best_of(lambda spec=spec: inproc.run(spec), args.repeat)
         with CoSimulation(fmus["wiper"], fmus["shaper"], always_shaper=always) as cs:
             cs.run(runner.RunSpec(**{**spec.__dict__, "t_end": 0.01}))  # instantiate outside the timing
-            w_fmu, r_fmu = best_of(lambda spec=spec, cs=cs: cs.run(spec), args.repeat)
+            # in-process and FMU runs alternate, so a slow spell of the machine hits both
+            w_in, w_fmu, ratios = float("inf"), float("inf"), []
+            for _ in range(args.repeat):
+                a, r_in = timed(lambda spec=spec: inproc.run(spec))
+                b, r_fmu = timed(lambda spec=spec, cs=cs: cs.run(spec))
+                w_in, w_fmu = min(w_in, a), min(w_fmu, b)
+                ratios.append(b / a)
         dx = abs(r_fmu.metrics["noise"]["x"]["peak_abs_accel"] / r_in.metrics["noise"]["x"]["peak_abs_accel"] - 1)
-        rows.append((label, w_in, w_fmu))
         n = spec.n_steps
-        print(f"{label:38s} in-process {w_in:6.3f} s  FMU {w_fmu:6.3f} s  overhead {w_fmu / w_in:5.2f}x  "
-              f"RTF {args.t_end / w_fmu:6.1f}  per step {1e6 * w_in / n:5.1f} / {1e6 * w_fmu / n:5.1f} us  "
-              f"(peak |a_x| FMU vs in-process: {dx:.1e} rel.)")
+        med = statistics.median(ratios)
+        print(f"{label:38s} in-process {w_in:6.3f} s  FMU {w_fmu:6.3f} s  overhead {w_fmu / w_in:5.2f}x "
+              f"(median of pairs {med:5.2f}x)  RTF {args.t_end / w_fmu:6.1f}  per step "
+              f"{1e6 * w_in / n:5.1f} / {1e6 * w_fmu / n:5.1f} us  (peak |a_x| FMU vs in-process: {dx:.1e} rel.)")
         fig[label] = {"in_process_s": w_in, "fmu_s": w_fmu, "overhead": w_fmu / w_in,
-                      "real_time_factor": args.t_end / w_fmu, "peak_ax_rel_diff": dx}
+                      "overhead_median_of_pairs": med, "real_time_factor": args.t_end / w_fmu,
+                      "peak_ax_rel_diff": dx}
 
     if args.sweep_runs <= 0:
         if args.json:
@@ -106,8 +109,6 @@ def main(argv=None) -> int:
                     "speedup": speedup, "identical": same}
     if args.json:
         args.json.write_text(json.dumps(fig, indent=2) + "\n")
-    if tmp is not None:
-        tmp.cleanup()
     return 0
 
 

@@ -28,10 +28,11 @@ call) keep every later ``do_step`` refusing until a state saved before the error
 """
 from __future__ import annotations
 
-import copy
 import io
 import math
+import operator
 import pickle
+import sys
 from dataclasses import dataclass
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
@@ -195,7 +196,8 @@ class GuardedSlave(Fmi2Slave):
     - ``_output(name)``: the value of an output or calculated parameter; ``self._current``
       must map every output name to its current value once the core is built (the fast path
       of ``get_real``);
-    - ``_step(t, h, inputs)``: advance the core; ``inputs`` are validated;
+    - ``_step(t, h, values)``: advance the core; ``values`` maps each input name (and
+      parameter name) to its value, the inputs validated;
     - ``_core_state()`` / ``_set_core_state(s)``: plain-data copy of the core state;
     - optionally ``_extra_checks(values)``: more parameter problems (list of str).
     """
@@ -220,11 +222,22 @@ class GuardedSlave(Fmi2Slave):
         self._steps = 0
         self._ready = False  # stepping (or terminated) with a built core: the fast output path
         self._inputs = tuple(v for v in self._vars if v.causality == "input")
+        # do_step's fast check of the inputs: (name, lo, hi), closed and finite bounds; a value
+        # outside them (or not a float) goes to Var.problem, which decides and words the refusal.
+        big = sys.float_info.max
+        self._input_bounds = tuple(
+            (v.name,
+             -big if v.min is None else (math.nextafter(v.min, math.inf) if v.min_open else v.min),
+             big if v.max is None else (math.nextafter(v.max, -math.inf) if v.max_open else v.max))
+            for v in self._inputs)
         self._getters = {}
         self._setters = {}
-        self._real_getters = {}
-        self._real_names = {}  # vr -> name of the Real outputs
+        self._output_names = {"Real": {}, "Integer": {}}  # kind -> {vr: name} of the outputs
         self._current = {}  # output values, kept up to date by the subclass
+        # get_real / get_integer fast path: the last list of value references asked for and a
+        # function reading those outputs from self._current (masters ask for the same list
+        # at every step).
+        self._fast_reads = {"Real": (None, None), "Integer": (None, None)}
         for vr, spec in enumerate(self._vars):
             var = self._make_variable(spec)
             self.register_variable(var, nested=False)
@@ -232,10 +245,8 @@ class GuardedSlave(Fmi2Slave):
                 raise RuntimeError(f"value reference of {spec.name} is {var.value_reference}, expected {vr}")
             self._getters[vr] = (spec.type, var.getter)
             self._setters[vr] = (spec.type, var.setter)
-            if spec.type == "Real":
-                self._real_getters[vr] = var.getter
-                if spec.causality == "output":
-                    self._real_names[vr] = spec.name
+            if spec.causality == "output" and spec.type in self._output_names:
+                self._output_names[spec.type][vr] = spec.name
 
     # -- variable table --------------------------------------------------------------------
     @classmethod
@@ -383,34 +394,27 @@ class GuardedSlave(Fmi2Slave):
 
     def do_step(self, current_time, step_size, no_set_fmu_state_prior=False):
         try:
-            if self._sticky is not None:
-                self._error(f"doStep(t = {current_time!r}) refused: {self._sticky}", sticky=False)
+            # The master's hot path: every check of _refuse_step, done cheaply; anything that
+            # fails one of them goes to _refuse_step, which decides and words the refusal.
+            t, h, now = current_time, step_size, self._time
+            if (self._sticky is None and self._phase == "stepping"
+                    and type(h) is float and 0.0 < h < math.inf
+                    and type(t) is float and abs(t - now) <= TIME_TOL * max(1.0, abs(now))):
+                values = self._values
+                for name, lo, hi in self._input_bounds:
+                    value = values[name]
+                    if not (type(value) is float and lo <= value <= hi):
+                        break
+                else:
+                    self._step(t, h, values)
+                    self._time = t + h
+                    self._steps += 1
+                    return True
+            problem = self._refuse_step(t, h)
+            if problem is not None:
+                self._error(problem, sticky=False)
                 return False
-            if self._phase != "stepping":
-                self._error(f"doStep(t = {current_time!r}) refused: called before "
-                            "fmi2ExitInitializationMode", sticky=False)
-                return False
-            h = step_size
-            if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0.0):
-                self._error(f"communicationStepSize = {h!r} is not allowed: must be a finite "
-                            "number > 0 (s)", sticky=False)
-                return False
-            t = current_time
-            tol = TIME_TOL * max(1.0, abs(self._time))
-            if not (isinstance(t, (int, float)) and math.isfinite(t) and abs(t - self._time) <= tol):
-                self._error(f"currentCommunicationPoint = {t!r} is not allowed: must be the FMU's "
-                            f"current time {self._time!r} s (end of the previous step, or the "
-                            "time of a restored FMU state)", sticky=False)
-                return False
-            inputs = {}
-            for v in self._inputs:
-                value = self._values[v.name]
-                problem = v.problem(value)
-                if problem:
-                    self._error(f"doStep(t = {t!r}) refused: input {problem}", sticky=False)
-                    return False
-                inputs[v.name] = value
-            self._step(t, h, inputs)
+            self._step(t, h, self._values)
             self._time = t + h
             self._steps += 1
             return True
@@ -420,6 +424,25 @@ class GuardedSlave(Fmi2Slave):
         except Exception as exc:  # noqa: BLE001
             self._internal(f"doStep(t = {current_time!r}, h = {step_size!r})", exc)
             return False
+
+    def _refuse_step(self, t, h) -> str | None:
+        """Why ``doStep(t, h)`` must be refused (a message naming the value), or None."""
+        if self._sticky is not None:
+            return f"doStep(t = {t!r}) refused: {self._sticky}"
+        if self._phase != "stepping":
+            return f"doStep(t = {t!r}) refused: called before fmi2ExitInitializationMode"
+        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0.0):
+            return f"communicationStepSize = {h!r} is not allowed: must be a finite number > 0 (s)"
+        tol = TIME_TOL * max(1.0, abs(self._time))
+        if not (isinstance(t, (int, float)) and math.isfinite(t) and abs(t - self._time) <= tol):
+            return (f"currentCommunicationPoint = {t!r} is not allowed: must be the FMU's "
+                    f"current time {self._time!r} s (end of the previous step, or the "
+                    "time of a restored FMU state)")
+        for v in self._inputs:
+            problem = v.problem(self._values[v.name])
+            if problem:
+                return f"doStep(t = {t!r}) refused: input {problem}"
+        return None
 
     def terminate(self):
         try:
@@ -446,24 +469,42 @@ class GuardedSlave(Fmi2Slave):
         return out
 
     def get_real(self, vrs):
-        try:
-            return self._fast_get_real(vrs)
-        except Exception:  # noqa: BLE001 - the slow path names the culprit
-            return self._get(vrs, "Real", math.nan)
-
-    def _fast_get_real(self, vrs):
-        if self._ready:
-            # the master's hot path: outputs only, straight from the subclass's current values
-            current, names = self._current, self._real_names
-            try:
-                return [current[names[vr]] for vr in vrs]
-            except KeyError:
-                pass
-        getters = self._real_getters
-        return [float(getters[vr]()) for vr in vrs]
+        return self._read(vrs, "Real", math.nan)
 
     def get_integer(self, vrs):
-        return self._get(vrs, "Integer", 0)
+        return self._read(vrs, "Integer", 0)
+
+    def _read(self, vrs, kind, default):
+        if self._ready:
+            last, read = self._fast_reads[kind]
+            if vrs != last:
+                read = self._fast_read(kind, vrs)
+            if read is not None:
+                try:
+                    return read(self._current)
+                except Exception:  # noqa: BLE001 - the slow path names the culprit
+                    pass
+        return self._get(vrs, kind, default)
+
+    def _fast_read(self, kind, vrs):
+        """A function ``current -> [values of vrs]`` if every vr is a ``kind`` output, else None."""
+        names = self._output_names[kind]
+        try:
+            wanted = [names[vr] for vr in vrs]
+        except (KeyError, TypeError):
+            return None  # a parameter, an input or a bad reference: the slow path handles it
+        if len(wanted) == 1:
+            (name,) = wanted
+
+            def read(current):
+                return [current[name]]
+        else:
+            pick = operator.itemgetter(*wanted)
+
+            def read(current):
+                return list(pick(current))
+        self._fast_reads[kind] = (list(vrs), read)
+        return read
 
     def get_boolean(self, vrs):
         for vr in vrs:

@@ -197,22 +197,25 @@ class InputShaper(GuardedSlave):
         k = round(r)
         return int(k) if abs(r - k) <= _GRID_TOL else int(math.ceil(r))
 
-    def _step(self, t, h, inputs) -> None:
+    def _step(self, t, h, values) -> None:
         n_end = self._samples_before(t + h)
         count = n_end - self._n
         if count <= 0:
             return
-        u = inputs["u"]
+        u = values["u"]
         step = self._filter.step
-        total = 0.0
-        y = self._y
-        for _ in range(count):
-            y = step(u)
-            total += y
-        self._y = y
-        self._y_mean = total / count
-        self._n = n_end
-        self._current = {"y": y, "y_mean": self._y_mean}
+        if count == 1:  # the master's case: one sample per step
+            y = y_mean = step(u)
+        else:
+            total = 0.0
+            for _ in range(count):
+                y = step(u)
+                total += y
+            y_mean = total / count
+        self._y, self._y_mean, self._n = y, y_mean, n_end
+        current = self._current
+        current["y"] = y
+        current["y_mean"] = y_mean
 
     def _core_state(self):
         return (self._filter.get_state(), self._n, self._y, self._y_mean)

@@ -132,10 +132,10 @@ class WiperDynamics(GuardedSlave):
         except KeyError:
             return self._derived[name]
 
-    def _step(self, t, h, inputs) -> None:
+    def _step(self, t, h, values) -> None:
         stepper = self._stepper
         before = stepper.get_state()
-        stepper.step(t, h, inputs["drive.v_cmd"])
+        stepper.step(t, h, values["drive.v_cmd"])
         out = self._refresh()
         if not math.isfinite(sum(out.values())):
             bad = [k for k, v in out.items() if not math.isfinite(v)]

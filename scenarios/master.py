@@ -115,6 +115,7 @@ class Slave:
             instanceName=instance_name,
         )
         self.time = 0.0
+        self._hot = None  # hot_functions(), built on first use
         self._call("instantiate", self.fmu.instantiate, callbacks=cb, loggingOn=True)
         global LIVE_INSTANCES
         LIVE_INSTANCES += 1
@@ -155,6 +156,30 @@ class Slave:
 
     def outputs(self) -> list:
         return [v for v in self.md.modelVariables if v.causality == "output"]
+
+    def hot_functions(self):
+        """``(setReal, doStep, getReal, getInteger, component)`` for a stepping loop.
+
+        The calls skip fmpy's wrappers; the caller checks every returned status.  The get/set
+        functions take ctypes arguments as they are (no ``argtypes`` conversion): the component
+        as ``c_void_p``, value-reference and value arrays, the count as ``c_size_t``.  A
+        pythonfmu FMU runs its code in this interpreter and takes the GIL at every call, so its
+        functions come from a ``PyDLL`` handle, which keeps the GIL held across the call
+        instead of releasing it for the FMU to take back at once.  Measured
+        (``benchmarks/bench_fmi_calls.py``, docs/traps.md): 0.4-0.5 us less per get/set call.
+        """
+        if self._hot is None:
+            path = self.fmu.dll._name
+            lib = ctypes.PyDLL(path) if "PythonFMU" in (self.md.generationTool or "") else ctypes.CDLL(path)
+            fns = []
+            for name in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal", "fmi2GetInteger"):
+                f = getattr(lib, name)
+                f.restype = ctypes.c_int
+                if name == "fmi2DoStep":
+                    f.argtypes = (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+                fns.append(f)
+            self._hot = (lib, *fns)
+        return (*self._hot[1:], ctypes.c_void_p(self.fmu.component))
 
     # -- lifecycle --------------------------------------------------------------------
     def set_parameters(self, values: dict) -> None:
@@ -205,6 +230,7 @@ class Slave:
                 self.finish()
             except CoSimError:
                 pass
+            self._hot = None
             self.fmu.freeInstance()
         except Exception:  # pragma: no cover - freeing after a fatal error may fail too
             pass
@@ -285,45 +311,37 @@ class CoSimulation:
         nr, ni = len(real_out), len(int_out)
         vr_r = (ctypes.c_uint * nr)(*[v.valueReference for v in real_out])
         vr_i = (ctypes.c_uint * ni)(*[v.valueReference for v in int_out])
-        buf_r = (ctypes.c_double * nr)()
-        buf_i = (ctypes.c_int * ni)()
-        view_r = np.ctypeslib.as_array(buf_r)
-        view_i = np.ctypeslib.as_array(buf_i)
         vr_in = (ctypes.c_uint * 1)(wiper.vr(WIPER_INPUT))
-        val_in = (ctypes.c_double * 1)()
 
         n, dt = spec.n_steps, spec.dt
         u = command_samples(spec)
-        rows = np.empty((n + 1, nr + ni))
-        y_rec = np.empty(n)
-        # The hot loop calls the C functions directly (fmpy's wrappers cost about 1 us a call)
-        # and checks every returned status itself: above fmi2Warning the run stops.
-        wf = wiper.fmu
-        wc = wf.component
-        fn = wf._functions
-        w_set, w_step = fn["fmi2SetReal"], fn["fmi2DoStep"]
-        w_getr, w_geti = fn["fmi2GetReal"], fn["fmi2GetInteger"]
+        # The FMUs read and write straight into the records: row k of the outputs (k = 0 is
+        # the initial state), and sample k of the wiper's input, through byref(array, offset).
+        rec_r = (ctypes.c_double * ((n + 1) * nr))()
+        rec_i = (ctypes.c_int * ((n + 1) * ni))()
+        rec_y = (ctypes.c_double * max(n, 1))()
+        byref = ctypes.byref
+        size_r, size_i, size_y = nr * ctypes.sizeof(ctypes.c_double), ni * ctypes.sizeof(ctypes.c_int), ctypes.sizeof(ctypes.c_double)
+        # The hot loop calls the C functions directly (fmpy's wrappers cost 1.4-4 us more a
+        # call: benchmarks/bench_fmi_calls.py) and checks every returned status itself: above
+        # fmi2Warning the run stops.
+        w_set, w_step, w_getr, w_geti, wc = wiper.hot_functions()
+        nr_c, ni_c, one = ctypes.c_size_t(nr), ctypes.c_size_t(ni), ctypes.c_size_t(1)
         if shaper is not None:
-            sf = shaper.fmu
-            sc = sf.component
-            sfn = sf._functions
-            s_set, s_step, s_get = sfn["fmi2SetReal"], sfn["fmi2DoStep"], sfn["fmi2GetReal"]
+            s_set, s_step, s_get, _, sc = shaper.hot_functions()
             vr_u = (ctypes.c_uint * 1)(shaper.vr(SHAPER_INPUT))
             vr_y = (ctypes.c_uint * 1)(shaper.vr(SHAPER_OUTPUT))
             val_u = (ctypes.c_double * 1)()
-            val_y = (ctypes.c_double * 1)()
 
         bar = _progress(n, spec.name, progress)
         k, t = 0, 0.0
         failed = None  # (slave, function, status)
         warned = 0
         try:
-            st = w_getr(wc, vr_r, nr, buf_r)
-            st2 = w_geti(wc, vr_i, ni, buf_i) if ni else 0
+            st = w_getr(wc, vr_r, nr_c, rec_r)
+            st2 = w_geti(wc, vr_i, ni_c, rec_i) if ni else 0
             if st > 1 or st2 > 1:
                 failed = (wiper, "fmi2GetReal" if st > 1 else "fmi2GetInteger", max(st, st2))
-            rows[0, :nr] = view_r
-            rows[0, nr:] = view_i
             ul = u.tolist()
             # FMI inputs keep their value until set again: an input is set only when it
             # changes (a square command changes at the reversals only). NaN != NaN, so a
@@ -331,10 +349,11 @@ class CoSimulation:
             last_u = last_v = None
             for k in range(n) if failed is None else ():
                 t = k * dt
+                y_k = byref(rec_y, k * size_y)
                 if shaper is not None:
                     if ul[k] != last_u:
                         val_u[0] = last_u = ul[k]
-                        st = s_set(sc, vr_u, 1, val_u)
+                        st = s_set(sc, vr_u, one, val_u)
                         if st:
                             if st > 1:
                                 failed = (shaper, "fmi2SetReal", st)
@@ -346,19 +365,18 @@ class CoSimulation:
                             failed = (shaper, "fmi2DoStep", st)
                             break
                         warned += 1
-                    st = s_get(sc, vr_y, 1, val_y)
+                    st = s_get(sc, vr_y, one, y_k)
                     if st:
                         if st > 1:
                             failed = (shaper, "fmi2GetReal", st)
                             break
                         warned += 1
-                    val_in[0] = v = val_y[0]
+                    v = rec_y[k]
                 else:
-                    val_in[0] = v = ul[k]
-                y_rec[k] = v
+                    rec_y[k] = v = ul[k]
                 if v != last_v:
                     last_v = v
-                    st = w_set(wc, vr_in, 1, val_in)
+                    st = w_set(wc, vr_in, one, y_k)
                     if st:
                         if st > 1:
                             failed = (wiper, "fmi2SetReal", st)
@@ -370,15 +388,13 @@ class CoSimulation:
                         failed = (wiper, "fmi2DoStep", st)
                         break
                     warned += 1
-                st = w_getr(wc, vr_r, nr, buf_r)
-                st2 = w_geti(wc, vr_i, ni, buf_i) if ni else 0
+                st = w_getr(wc, vr_r, nr_c, byref(rec_r, (k + 1) * size_r))
+                st2 = w_geti(wc, vr_i, ni_c, byref(rec_i, (k + 1) * size_i)) if ni else 0
                 if st or st2:
                     if st > 1 or st2 > 1:
                         failed = (wiper, "fmi2GetReal" if st > 1 else "fmi2GetInteger", max(st, st2))
                         break
                     warned += 1
-                rows[k + 1, :nr] = view_r
-                rows[k + 1, nr:] = view_i
                 if bar is not None and (k & 1023) == 1023:
                     bar.update(1024)
         finally:
@@ -392,13 +408,15 @@ class CoSimulation:
         if shaper is not None:
             shaper.finish()
 
+        rows_r = np.ctypeslib.as_array(rec_r).reshape(n + 1, nr)
+        rows_i = np.ctypeslib.as_array(rec_i).reshape(n + 1, ni).astype(float)
         cols = {"time": np.arange(n + 1) * dt,
                 "command.u": np.concatenate([[0.0], u]),
-                "drive.v_cmd": np.concatenate([[0.0], y_rec])}
+                "drive.v_cmd": np.concatenate([[0.0], np.ctypeslib.as_array(rec_y)[:n]])}
         for j, v in enumerate(real_out):
-            cols[v.name] = rows[:, j]
+            cols[v.name] = rows_r[:, j].copy()
         for j, v in enumerate(int_out):
-            cols[v.name] = rows[:, nr + j]
+            cols[v.name] = rows_i[:, j]
         order = ["time", "command.u", "drive.v_cmd"] + [v.name for v in outs]
         cols = {name: cols[name] for name in order}
         warnings = [r.text() for s in (wiper, shaper) if s is not None for r in s.log if r.status >= 1]

@@ -7,12 +7,12 @@ only with logging on.
 """
 import math
 
-import numpy as np
 import pytest
 from fmpy import simulate_fmu
 
 from _fmu_driver import DISCARD, ERROR, FATAL, OK, Instance
 from fmu_src import input_shaper, wiper_dynamics
+from fmu_src._fmu_common import GuardedSlave, Var
 from wiper_model import ParameterError, WiperParameters
 
 BAD_WIPER = [
@@ -333,3 +333,83 @@ def test_exit_initialization_twice_is_an_error(wiper_fmu):
         assert inst._status(inst.fmu.exitInitializationMode) == OK
         assert inst.step(1e-3, 1e-3) == DISCARD
         assert "fmi2ExitInitializationMode called after initialization (the FMU is stepping)" in inst.messages(ERROR)[0]
+
+
+def test_input_bounds_are_exact_at_the_limits(wiper_fmu):
+    """do_step's fast input check accepts the limits themselves and refuses the next float."""
+    lim = wiper_dynamics.V_CMD_LIMIT
+    with Instance(wiper_fmu) as inst:
+        inst.init()
+        t = 0.0
+        for value in (lim, -lim, 0.0):
+            inst.set(**{"drive.v_cmd": value})
+            assert inst.step(t, 1e-4) == OK, value
+            t += 1e-4
+        for value in (math.nextafter(lim, math.inf), math.nextafter(-lim, -math.inf)):
+            inst.set(**{"drive.v_cmd": value})
+            assert inst.step(t, 1e-4) == DISCARD
+            assert f"drive.v_cmd = {value!r} is not allowed" in inst.messages(ERROR)[-1]
+
+
+class _OpenBoundSlave(GuardedSlave):
+    """A minimal slave with an input whose lower bound is open (0 itself not allowed)."""
+
+    @classmethod
+    def variables(cls):
+        return (Var("u", "Real", "input", "test input", start=1.0, min=0.0, min_open=True, max=2.0, max_open=True),
+                Var("y", "Real", "output", "test output"))
+
+    def _build(self, values):
+        self._current = {"y": 0.0}
+
+    def _output(self, name):
+        return self._current[name]
+
+    def _step(self, t, h, values):
+        self._current["y"] = values["u"]
+
+    def _core_state(self):
+        return dict(self._current)
+
+    def _set_core_state(self, state):
+        self._current = dict(state)
+
+
+@pytest.mark.parametrize("value, ok", [(0.0, False), (5e-324, True), (1.0, True), (2.0, False),
+                                       (math.nextafter(2.0, 0.0), True), (1, True), (True, False)])
+def test_open_input_bounds_and_non_float_values(value, ok):
+    """In process: the fast check refuses open bounds exactly; ints go through Var.problem."""
+    slave = _OpenBoundSlave(instance_name="open")
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    slave.set_real([0], [value])
+    assert slave.do_step(0.0, 1e-3) is ok
+    if ok:
+        assert slave.get_real([1]) == [value]
+    else:
+        assert "input u = " in slave.log_queue[-1].msg and "must be a finite number > 0 and < 2" in slave.log_queue[-1].msg
+        assert slave._time == 0.0  # nothing advanced
+
+
+def test_reads_follow_the_asked_list_whatever_was_asked_before(wiper_fmu):
+    """get_real / get_integer remember the last list of value references: another list (other
+    order, a subset, an input or parameter, a bad reference) must still be answered exactly."""
+    reals = ["blade.x", "blade.y", "contact.N", "drive.v", "blade.ax_peak"]
+    ints = ["contact.mode", "contact.n_slip", "contact.n_jump"]
+    with Instance(wiper_fmu) as inst:
+        inst.init(inputs={"drive.v_cmd": 0.25})
+        for k in range(200):
+            inst.step(k * 1e-3, 1e-3)
+        single = {n: inst.get(n) for n in reals + ints + ["drive.v_cmd", "arm.F0"]}
+        for names in (reals, reals[::-1], reals[1:3], reals[:1], reals + ["drive.v_cmd", "arm.F0"], reals):
+            assert inst.fmu.getReal([inst.vr(n) for n in names]) == [single[n] for n in names], names
+        for names in (ints, ints[::-1], ints[1:], ints):
+            assert inst.fmu.getInteger([inst.vr(n) for n in names]) == [single[n] for n in names], names
+        assert single["contact.n_slip"] > 0 and single["drive.v"] != 0.0
+        # a bad reference after the remembered list: the slow path names it
+        assert inst.fmu.getInteger([inst.vr("contact.mode")]) == [single["contact.mode"]]
+        assert inst.messages(ERROR) == []
+        vr_bad = inst.vr("blade.x")  # a Real asked for as an Integer
+        inst.fmu.getInteger([inst.vr("contact.mode"), vr_bad])
+        assert f"valueReference {vr_bad} is not a Integer variable of this FMU" in inst.messages(ERROR)[-1]

@@ -189,3 +189,29 @@ def test_progress_line_only_on_a_terminal(cosim, monkeypatch):
         monkeypatch.setattr(master.sys, "stderr", stream)
         cosim.run(spec, progress=True)
         assert ("% (0/100 steps" in stream.getvalue()) is shown
+
+
+def test_hot_loop_handles_keep_the_gil_only_for_pythonfmu(cosim):
+    """The hot loop calls a pythonfmu FMU through a PyDLL handle (GIL kept) and any other FMU
+    through a CDLL handle; both give the same run, bit for bit."""
+    import ctypes
+
+    spec = spec_of("shaped_zv", "time.t_end=0.2")
+    first = cosim.run(spec)
+    for slave in (cosim.wiper, cosim.shaper):
+        assert type(slave._hot[0]) is ctypes.PyDLL
+    saved = {s: s.md.generationTool for s in (cosim.wiper, cosim.shaper)}
+    try:
+        for s in saved:
+            s.md.generationTool = "some C code generator"
+            s._hot = None
+        second = cosim.run(spec)
+        for s in saved:
+            assert type(s._hot[0]) is ctypes.CDLL
+    finally:
+        for s, tool in saved.items():
+            s.md.generationTool = tool
+            s._hot = None
+    assert second.columns.keys() == first.columns.keys()
+    for k in first.columns:
+        np.testing.assert_array_equal(first.columns[k], second.columns[k])
