@@ -24,7 +24,8 @@ from a slave in ``fmu_src/`` and the numeric core it needs, then post-processed:
   that is not a Python process needs.
 - **Self-check.** ``fmpy.validation.validate_fmu`` must report no problem, else the build fails.
 
-``build_all(out_dir)`` returns ``{"wiper": path, "shaper": path}``.
+``build_all(out_dir)`` returns ``{"wiper": path, "shaper": path}``; ``source_digest(key)`` and
+``built_digest(path)`` tell whether a built FMU is that of the sources as they are now.
 """
 from __future__ import annotations
 
@@ -141,6 +142,29 @@ def _digest(fmu: FmuDef, files: dict) -> str:
     for rel in sorted(files):
         h.update(rel.encode() + b"\0" + files[rel].encode("utf-8") + b"\0")
     return h.hexdigest()
+
+
+def source_digest(key: str) -> str:
+    """Digest of what ``build_fmu(key)`` would bundle from the sources as they are now."""
+    fmu = FMUS[key]
+    return _digest(fmu, _sources(fmu))
+
+
+def built_digest(path) -> str | None:
+    """The source digest a built FMU records (``BUILD_DIGEST``), or None if it records none."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for name in zf.namelist():
+                parts = name.split("/")
+                if len(parts) == 3 and parts[0] == "resources" and parts[2] == "__init__.py" \
+                        and parts[1].startswith(("wipercosim_wd_", "wipercosim_is_")):
+                    m = re.search(r'^BUILD_DIGEST = "([0-9a-f]{64})"$', zf.read(name).decode("utf-8", "replace"),
+                                  re.MULTILINE)
+                    if m:
+                        return m.group(1)
+    except (OSError, zipfile.BadZipFile):
+        return None
+    return None
 
 
 def _stub(fmu: FmuDef, pkg: str) -> str:

@@ -24,19 +24,28 @@ def _default_fmu_dir() -> Path:
 
 
 def ensure_fmus(fmu_dir, rebuild: bool = False, log=None) -> dict:
-    """Paths of the two FMUs in ``fmu_dir``, building them there first if one is missing."""
+    """Paths of the two FMUs in ``fmu_dir``, building them there first if one is missing or
+    was built from other sources than the project's as they are now (when ``build_fmu`` is
+    importable: an FMU records the digest of the sources it bundles)."""
     fmu_dir = Path(fmu_dir)
     paths = {k: fmu_dir / v for k, v in FMU_NAMES.items()}
-    if rebuild or not all(p.is_file() for p in paths.values()):
-        try:
-            import build_fmu
-        except ImportError:
+    try:
+        import build_fmu
+    except ImportError:
+        build_fmu = None
+    missing = [p.name for p in paths.values() if not p.is_file()]
+    stale = []
+    if build_fmu is not None and not rebuild and not missing:
+        stale = [p.name for k, p in paths.items() if build_fmu.built_digest(p) != build_fmu.source_digest(k)]
+    if rebuild or missing or stale:
+        if build_fmu is None:
             raise RuntimeError(
                 f"the FMUs are not in {fmu_dir} and build_fmu is not importable: run `wiper-cosim build` "
                 "from the project folder, or pass --fmu-dir"
-            ) from None
+            )
         if log:
-            log(f"building the FMUs into {fmu_dir} ...")
+            why = (f" ({', '.join(stale)} built from other sources than these)" if stale else "")
+            log(f"building the FMUs into {fmu_dir}{why} ...")
         built = build_fmu.build_all(fmu_dir)
         paths = {k: Path(built[k]) for k in ("wiper", "shaper")}
     return {k: str(p) for k, p in paths.items()}

@@ -1,5 +1,5 @@
 """The wiper-cosim command line, end to end on short scenarios (in-process backend; the FMU
-path is covered in tests/test_cli_fmu.py)."""
+path is covered in tests/test_scenarios_fmu.py)."""
 import json
 import subprocess
 import sys
@@ -178,3 +178,35 @@ def test_shipped_paper_reference_equals_shared_reference():
     if shared.is_dir():
         for name in shipped:
             assert (SHIPPED_REFERENCE_DIR / name).read_bytes() == (shared / name).read_bytes(), name
+
+
+def test_fmus_built_from_other_sources_are_rebuilt(tmp_path, built_fmus):
+    """ensure_fmus reuses FMUs of the current sources and rebuilds one built from others (an
+    edited checkout must not co-simulate yesterday's FMU)."""
+    import shutil
+    import zipfile
+
+    import build_fmu
+
+    d = tmp_path / "dist"
+    d.mkdir()
+    for p in built_fmus.values():
+        shutil.copy(p, d)
+    before = {p.name: p.read_bytes() for p in d.iterdir()}
+    msgs = []
+    cli.ensure_fmus(d, log=msgs.append)
+    assert msgs == [] and {p.name: p.read_bytes() for p in d.iterdir()} == before
+    stale = d / "InputShaper.fmu"
+    with zipfile.ZipFile(stale) as zf:
+        entries = {i.filename: zf.read(i) for i in zf.infolist()}
+    digest = build_fmu.source_digest("shaper")
+    for name, data in entries.items():
+        entries[name] = data.replace(digest.encode(), b"f" * 64) if name.endswith("__init__.py") else data
+    with zipfile.ZipFile(stale, "w") as zf:
+        for name, data in entries.items():
+            zf.writestr(name, data)
+    assert build_fmu.built_digest(stale) == "f" * 64
+    cli.ensure_fmus(d, log=msgs.append)
+    assert len(msgs) == 1 and "InputShaper.fmu built from other sources than these" in msgs[0], msgs
+    assert build_fmu.built_digest(stale) == digest
+    assert {p.name: p.read_bytes() for p in d.iterdir()} == before  # reproducible rebuild
