@@ -1,7 +1,8 @@
 """Benchmark: the baseline co-simulated through the FMUs against the same loop in-process, and
 sweep throughput with 2 workers against 1.  Ratios are measured in one run (noisy machines).
 
-    python benchmarks/bench_cosim.py [--t-end 20] [--repeat 5] [--sweep-runs 18] [--fmu-dir DIR]
+    python benchmarks/bench_cosim.py [--t-end 20] [--repeat 9] [--sweep-runs 18] [--sweep-repeat 3]
+        [--fmu-dir DIR]
 
 1. Overhead: the nominal baseline (servo drive, ZV shaper tuned to the stick mode, so both
    FMUs are in the loop; and unshaped through the wiper FMU alone, and unshaped through both
@@ -13,7 +14,8 @@ sweep throughput with 2 workers against 1.  Ratios are measured in one run (nois
    overhead <= 1.5x, real-time factor >= 10.
 2. Sweep throughput: ``--sweep-runs`` runs of the arm-force study (full length) with 1 worker
    (in this process, as ``--workers 1`` runs) and with a pool of 2 workers (pool start-up and
-   FMU instantiation included); target >= 1.7x.
+   FMU instantiation included), ``--sweep-repeat`` times each, alternating; best wall time of
+   each; target >= 1.7x.
 """
 from __future__ import annotations
 
@@ -43,9 +45,10 @@ def timed(fn):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-end", type=float, default=20.0)
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=9)
     ap.add_argument("--dt", type=float, default=None, help="communication step (default: the scenarios' 1e-3 s)")
     ap.add_argument("--sweep-runs", type=int, default=18, help="default: the whole arm-force study (18 runs)")
+    ap.add_argument("--sweep-repeat", type=int, default=3, help="sweeps with 1 and 2 workers, alternating (best of each)")
     ap.add_argument("--fmu-dir", type=Path, default=None, help="default: build into a temporary folder")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
@@ -93,18 +96,20 @@ def run(args, fmus) -> int:
     specs = runner.resolve_study(study)
     specs = (specs * ((args.sweep_runs + len(specs) - 1) // len(specs)))[: args.sweep_runs]
     backend = BackendSpec("fmu", fmus["wiper"], fmus["shaper"])
-    times = {}
-    metrics = {}
-    for w in (1, 2):
-        t0 = time.perf_counter()
-        res = run_many(specs, backend, workers=w, keep=())
-        times[w] = time.perf_counter() - t0
-        metrics[w] = [r.metrics for r in res]
-        print(f"sweep of {len(specs)} runs, {w} worker(s): {times[w]:6.2f} s  ({len(specs) / times[w]:.2f} runs/s)")
+    times = {1: float("inf"), 2: float("inf")}
+    metrics = []
+    for rep in range(args.sweep_repeat):  # 1 and 2 workers alternate; best of each
+        for w in (1, 2):
+            t0 = time.perf_counter()
+            res = run_many(specs, backend, workers=w, keep=())
+            wall = time.perf_counter() - t0
+            times[w] = min(times[w], wall)
+            metrics.append([r.metrics for r in res])
+            print(f"sweep of {len(specs)} runs, {w} worker(s): {wall:6.2f} s  ({len(specs) / wall:.2f} runs/s)")
     speedup = times[1] / times[2]
-    same = metrics[1] == metrics[2]
-    print(f"sweep throughput 2 workers / 1: {speedup:.2f}x  (results identical: {same}); "
-          f"load average {os.getloadavg()[0]:.2f} at the end")
+    same = all(m == metrics[0] for m in metrics)  # every sweep, 1 or 2 workers
+    print(f"sweep throughput 2 workers / 1 (best of {args.sweep_repeat} each): {speedup:.2f}x  "
+          f"(results identical: {same}); load average {os.getloadavg()[0]:.2f} at the end")
     fig["sweep"] = {"runs": len(specs), "wall_1_worker_s": times[1], "wall_2_workers_s": times[2],
                     "speedup": speedup, "identical": same}
     if args.json:

@@ -2,12 +2,13 @@
 
     python benchmarks/bench_fmi_calls.py [--calls 3000] [--blocks 25] [--fmu-dir DIR]
 
-Both FMUs are instantiated with fmpy and initialised: the wiper at rest, the InputShaper as
-in the ``shaped_zv`` scenario (ZV at the stick mode, one filter sample per 1 ms ``doStep``).  Each call below is timed as ``--blocks`` blocks of ``--calls`` calls,
+Both FMUs are instantiated with fmpy and initialised: the wiper at rest (every ``doStep``
+costs the same; it is the core's step at rest, not the moving wiper's), the InputShaper as in
+the ``shaped_zv`` scenario (ZV at the stick mode, one filter sample per 1 ms ``doStep``).  Each call below is timed as ``--blocks`` blocks of ``--calls`` calls,
 the blocks of all the calls interleaved (so a slow spell of the machine hits them all), and
 the fastest block is reported, in microseconds per call:
 
-- through fmpy's ``FMU2Slave`` methods (``getReal([vr])``: builds ctypes arrays per call);
+- ``fmpy``: through fmpy's ``FMU2Slave`` methods (``getReal([vr])``: builds ctypes arrays per call);
 - the C function as fmpy loads it (``CDLL``: ctypes releases the GIL around the call, the
   FMU's pythonfmu layer takes it back at once), with fmpy's ``argtypes``;
 - the C function from a ``PyDLL`` handle with prebuilt ctypes arguments (what the master's hot
@@ -78,25 +79,29 @@ def run(args, fmus) -> int:
     wf, wc = wiper.fmu, wiper.fmu.component
     cd = wf._functions  # fmpy's ctypes functions (CDLL, with argtypes)
     w_set, _, w_getr, w_geti, wcv = wiper.hot_functions()
-    _, s_step, _, _, scv = shaper.hot_functions()
-    s_cd_step = shaper.fmu._functions["fmi2DoStep"]
-    clock = {"t": 0.0}  # the shaper's time (every doStep must start where the last ended)
+    _, w_step, _, _, _ = wiper.hot_functions()
+    _, s_step, _, _, _ = shaper.hot_functions()
+    clock = {"WiperDynamics": 0.0, "InputShaper": 0.0}  # each FMU's time: a doStep starts where the last ended
 
-    def shaper_steps(step, comp):
+    def steps(slave, way):
+        key = slave.name
+        inst = w_inst if slave is wiper else s_inst
+        step = {"fmpy": lambda c, t, h, _: slave.fmu.doStep(t, h), "C (CDLL)": slave.fmu._functions["fmi2DoStep"],
+                "C (PyDLL)": w_step if slave is wiper else s_step}.get(way)
+        comp = ctypes.c_void_p(slave.fmu.component) if way == "C (PyDLL)" else slave.fmu.component
+
         def run(n):
-            t = clock["t"]
-            for _ in range(n):
-                step(comp, t, dt, 1)
-                t += dt
-            clock["t"] = t
+            t = clock[key]
+            if step is None:  # the slave's own method
+                for _ in range(n):
+                    inst.do_step(t, dt)
+                    t += dt
+            else:
+                for _ in range(n):
+                    step(comp, t, dt, 1)
+                    t += dt
+            clock[key] = t
         return run
-
-    def py_shaper_steps(n):
-        t = clock["t"]
-        for _ in range(n):
-            s_inst.do_step(t, dt)
-            t += dt
-        clock["t"] = t
 
     def loop(f):
         def run(n):
@@ -107,36 +112,31 @@ def run(args, fmus) -> int:
     rl, il, inl = list(reals), list(ints), [vr_in[0]]
     cases = {
         "getReal, 1 value": {
-            "fmpy FMU2Slave": loop(lambda: wf.getReal([reals[0]])),
+            "fmpy": loop(lambda: wf.getReal([reals[0]])),
             "C (CDLL)": loop(lambda: cd["fmi2GetReal"](wc, vr1, 1, b1)),
             "C (PyDLL)": loop(lambda: w_getr(wcv, vr1, n1, b1)),
             "Python": loop(lambda: w_inst.get_real([rl[0]])),
         },
         f"getReal, {len(reals)} values": {
-            "fmpy FMU2Slave": loop(lambda: wf.getReal(reals)),
+            "fmpy": loop(lambda: wf.getReal(reals)),
             "C (CDLL)": loop(lambda: cd["fmi2GetReal"](wc, vr_r, len(reals), b_r)),
             "C (PyDLL)": loop(lambda: w_getr(wcv, vr_r, nr, b_r)),
             "Python": loop(lambda: w_inst.get_real(list(rl))),
         },
         f"getInteger, {len(ints)} values": {
-            "fmpy FMU2Slave": loop(lambda: wf.getInteger(ints)),
+            "fmpy": loop(lambda: wf.getInteger(ints)),
             "C (CDLL)": loop(lambda: cd["fmi2GetInteger"](wc, vr_i, len(ints), b_i)),
             "C (PyDLL)": loop(lambda: w_geti(wcv, vr_i, ni, b_i)),
             "Python": loop(lambda: w_inst.get_integer(list(il))),
         },
         "setReal, 1 value": {
-            "fmpy FMU2Slave": loop(lambda: wf.setReal(inl, [0.0])),
+            "fmpy": loop(lambda: wf.setReal(inl, [0.0])),
             "C (CDLL)": loop(lambda: cd["fmi2SetReal"](wc, vr_in, 1, zero)),
             "C (PyDLL)": loop(lambda: w_set(wcv, vr_in, n1, zero)),
             "Python": loop(lambda: w_inst.set_real(list(inl), [0.0])),
         },
-        "doStep (InputShaper, ZV)": {
-            "fmpy FMU2Slave": lambda n: [shaper.fmu.doStep(clock["t"], dt) or clock.__setitem__("t", clock["t"] + dt)
-                                         for _ in range(n)],
-            "C (CDLL)": shaper_steps(s_cd_step, shaper.fmu.component),
-            "C (PyDLL)": shaper_steps(s_step, scv),
-            "Python": py_shaper_steps,
-        },
+        "doStep (InputShaper, ZV)": {k: steps(shaper, k) for k in ("fmpy", "C (CDLL)", "C (PyDLL)", "Python")},
+        "doStep (WiperDynamics, rest)": {k: steps(wiper, k) for k in ("fmpy", "C (CDLL)", "C (PyDLL)", "Python")},
     }
     best = {(c, k): float("inf") for c, ways in cases.items() for k in ways}
     for _ in range(args.blocks):
@@ -149,11 +149,20 @@ def run(args, fmus) -> int:
     if errors:
         raise SystemExit("an FMI call failed during the benchmark: " + errors[0])
     ways = list(next(iter(cases.values())))
+    assert all(list(w) == ways for w in cases.values())
     print(f"fastest of {args.blocks} interleaved blocks of {args.calls} calls, us per call")
-    print(f"{'call':28s}" + "".join(f"{k:>16s}" for k in ways) + f"{'C(PyDLL)-Python':>17s}")
+    print(f"{'call':30s}" + "".join(f"{k:>12s}" for k in ways) + f"{'C(PyDLL)-Python':>17s}")
     for c in cases:
         row = [1e6 * best[(c, k)] for k in ways]
-        print(f"{c:28s}" + "".join(f"{v:16.2f}" for v in row) + f"{row[2] - row[3]:17.2f}")
+        print(f"{c:30s}" + "".join(f"{v:12.2f}" for v in row) + f"{row[2] - row[3]:17.2f}")
+    filt, u = s_inst._filter, 0.25
+    core = float("inf")
+    for _ in range(args.blocks):
+        t0 = time.perf_counter()
+        for _ in range(args.calls):
+            filt.step(u)
+        core = min(core, (time.perf_counter() - t0) / args.calls)
+    print(f"the InputShaper's core filter alone (StreamingShaper.step, same shaper): {1e6 * core:.2f} us per sample")
     wiper.close()
     shaper.close()
     return 0

@@ -322,8 +322,8 @@ class CoSimulation:
         rec_y = (ctypes.c_double * max(n, 1))()
         byref = ctypes.byref
         size_r, size_i, size_y = nr * ctypes.sizeof(ctypes.c_double), ni * ctypes.sizeof(ctypes.c_int), ctypes.sizeof(ctypes.c_double)
-        # The hot loop calls the C functions directly (fmpy's wrappers cost 1.4-4 us more a
-        # call: benchmarks/bench_fmi_calls.py) and checks every returned status itself: above
+        # The hot loop calls the C functions directly (fmpy's wrappers cost up to 3.2 us more
+        # a call: benchmarks/bench_fmi_calls.py) and checks every returned status itself: above
         # fmi2Warning the run stops.
         w_set, w_step, w_getr, w_geti, wc = wiper.hot_functions()
         nr_c, ni_c, one = ctypes.c_size_t(nr), ctypes.c_size_t(ni), ctypes.c_size_t(1)
