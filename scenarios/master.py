@@ -17,10 +17,13 @@ between runs), so a sweep worker instantiates each FMU once.
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import shutil
+import signal
 import sys
 import tempfile
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -297,7 +300,15 @@ class CoSimulation:
         return p
 
     def run(self, spec: RunSpec, progress: bool = False) -> RunResult:
-        """Co-simulate ``spec``; raises :class:`CoSimError` on any failed FMI call."""
+        """Co-simulate ``spec``; raises :class:`CoSimError` on any failed FMI call.
+
+        Ctrl-C raises KeyboardInterrupt between FMI calls, never inside an FMU (which would
+        make it fatal): see :func:`_interrupts_between_calls`.
+        """
+        with _interrupts_between_calls() as interrupted:
+            return self._run(spec, progress, interrupted)
+
+    def _run(self, spec: RunSpec, progress: bool, interrupted: list) -> RunResult:
         wiper = self.wiper
         shaped = spec.shaper.shaped or self.always_shaper
         shaper = self.shaper if shaped else None
@@ -395,6 +406,8 @@ class CoSimulation:
                         failed = (wiper, "fmi2GetReal" if st > 1 else "fmi2GetInteger", max(st, st2))
                         break
                     warned += 1
+                if interrupted:
+                    raise KeyboardInterrupt  # Ctrl-C, held back while the FMUs ran
                 if bar is not None and (k & 1023) == 1023:
                     bar.update(1024)
         finally:
@@ -423,6 +436,32 @@ class CoSimulation:
         res = RunResult(spec, cols, info={"backend": self.name, "fmu_warnings": warnings, "warning_statuses": warned})
         res.metrics = compute_metrics(spec, cols)
         return res
+
+
+@contextlib.contextmanager
+def _interrupts_between_calls():
+    """Hold Ctrl-C (SIGINT) back while FMI calls run; the caller raises it between calls.
+
+    A pythonfmu FMU runs its Python code in this thread, so a KeyboardInterrupt raised where
+    Python would raise it lands inside the FMU's code more often than not: pythonfmu turns it
+    into fmi2Fatal (measured: 2 of 3 interrupted runs ended as a "Fatal" CoSimError instead of
+    an interruption). While this is active a SIGINT is only noted in the yielded list; the
+    master's loop checks the list after every step and raises KeyboardInterrupt itself, and a
+    signal that arrives after the loop is raised on the way out. Outside the main thread, or
+    when somebody else handles SIGINT, nothing is changed.
+    """
+    pending = []
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield pending
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+    try:
+        yield pending
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if pending:
+        raise KeyboardInterrupt
 
 
 class _Progress:

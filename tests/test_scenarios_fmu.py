@@ -215,3 +215,39 @@ def test_hot_loop_handles_keep_the_gil_only_for_pythonfmu(cosim):
     assert second.columns.keys() == first.columns.keys()
     for k in first.columns:
         np.testing.assert_array_equal(first.columns[k], second.columns[k])
+
+
+def test_ctrl_c_inside_an_fmu_is_raised_between_fmi_calls(fmus):
+    """A SIGINT that arrives while an FMU's Python code runs (pythonfmu turns an exception there
+    into fmi2Fatal) comes out of the master as KeyboardInterrupt, and the FMUs stay usable."""
+    import signal
+    import sys
+
+    import build_fmu
+
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("SIGINT is handled by someone else in this process")
+    with master.CoSimulation(fmus["wiper"], fmus["shaper"]) as cs:
+        cs.run(spec_of("shaped_zv", "time.t_end=0.01"))  # loads the FMU's private package
+        digest = build_fmu.built_digest(fmus["shaper"])
+        cls = sys.modules[f"{build_fmu.FMUS['shaper'].prefix}_{digest[:12]}.input_shaper"].InputShaper
+        original, calls = cls.do_step, []
+
+        def do_step(self, t, h, *rest):
+            calls.append(t)
+            if len(calls) == 50:
+                signal.raise_signal(signal.SIGINT)  # Python raises it in the next bytecodes: here
+                calls.append("after the signal")
+            return original(self, t, h, *rest)
+
+        cls.do_step = do_step
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                cs.run(spec_of("shaped_zv", "time.t_end=0.5"))
+        finally:
+            cls.do_step = original
+        assert "after the signal" in calls and len(calls) == 51  # the step finished, no other began
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert not [r for s in (cs.wiper, cs.shaper) for r in s.log if r.status >= 2]
+        again = cs.run(spec_of("shaped_zv", "time.t_end=0.05"))
+        assert again.columns["time"][-1] == pytest.approx(0.05)
