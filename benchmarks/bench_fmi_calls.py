@@ -4,20 +4,23 @@
 
 Both FMUs are instantiated with fmpy and initialised: the wiper at rest (every ``doStep``
 costs the same; it is the core's step at rest, not the moving wiper's), the InputShaper as in
-the ``shaped_zv`` scenario (ZV at the stick mode, one filter sample per 1 ms ``doStep``).  Each call below is timed as ``--blocks`` blocks of ``--calls`` calls,
-the blocks of all the calls interleaved (so a slow spell of the machine hits them all), and
-the fastest block is reported, in microseconds per call:
+the ``shaped_zv`` scenario (ZV at the stick mode, one filter sample per 1 ms ``doStep``).
+Each call below is timed as ``--blocks`` blocks of ``--calls`` calls, the blocks of all the
+calls interleaved (so a slow spell of the machine hits them all), and the fastest block is
+reported, in microseconds per call, made five ways:
 
-- ``fmpy``: through fmpy's ``FMU2Slave`` methods (``getReal([vr])``: builds ctypes arrays per call);
-- the C function as fmpy loads it (``CDLL``: ctypes releases the GIL around the call, the
-  FMU's pythonfmu layer takes it back at once), with fmpy's ``argtypes``;
-- the C function from a ``PyDLL`` handle with prebuilt ctypes arguments (what the master's hot
-  loop does: ``Slave.hot_functions``);
-- the slave's Python method called directly on the very instance inside the FMU (found with
-  ``gc``): the work no FMI layer can remove.
+- ``fmpy``: through fmpy's ``FMU2Slave`` methods (``getReal([vr])``: builds ctypes arrays per
+  call);
+- ``C, fmpy's CDLL``: the C function as fmpy loads it, with fmpy's ``argtypes`` (ctypes
+  releases the GIL around the call; the FMU's pythonfmu layer takes it back at once);
+- ``C, CDLL, prebuilt`` and ``C, PyDLL, prebuilt``: ``Slave.hot_functions(keep_gil=False /
+  True)``, prebuilt ctypes arguments, from a ``CDLL`` or a ``PyDLL`` handle (the GIL released
+  or kept); the master's hot loop uses the ``PyDLL`` one for pythonfmu FMUs;
+- ``Python``: the slave's method called directly on the very instance inside the FMU (found
+  with ``gc``): the work no FMI layer can remove.
 
-``C (PyDLL) - Python`` is the cost of pythonfmu's C++ layer for that call (argument lists built
-with ``Py_BuildValue`` per value, the method looked up by name, the log queue checked), the
+``PyDLL - Python`` is the cost of pythonfmu's C++ layer for that call (argument lists built
+with ``Py_BuildValue`` per value, the method looked up by name, the log queue checked): the
 floor the master pays per call whatever it does.
 """
 from __future__ import annotations
@@ -78,21 +81,25 @@ def run(args, fmus) -> int:
 
     wf, wc = wiper.fmu, wiper.fmu.component
     cd = wf._functions  # fmpy's ctypes functions (CDLL, with argtypes)
-    w_set, _, w_getr, w_geti, wcv = wiper.hot_functions()
-    _, w_step, _, _, _ = wiper.hot_functions()
-    _, s_step, _, _, _ = shaper.hot_functions()
+    hot = {gil: wiper.hot_functions(keep_gil=gil) for gil in (False, True)}
+    step_fns = {(s.name, gil): s.hot_functions(keep_gil=gil) for s in (wiper, shaper) for gil in (False, True)}
     clock = {"WiperDynamics": 0.0, "InputShaper": 0.0}  # each FMU's time: a doStep starts where the last ended
+    ways = ("fmpy", "C, fmpy's CDLL", "C, CDLL, prebuilt", "C, PyDLL, prebuilt", "Python")
 
     def steps(slave, way):
         key = slave.name
         inst = w_inst if slave is wiper else s_inst
-        step = {"fmpy": lambda c, t, h, _: slave.fmu.doStep(t, h), "C (CDLL)": slave.fmu._functions["fmi2DoStep"],
-                "C (PyDLL)": w_step if slave is wiper else s_step}.get(way)
-        comp = ctypes.c_void_p(slave.fmu.component) if way == "C (PyDLL)" else slave.fmu.component
+        if way == "fmpy":
+            step, comp = (lambda c, t, h, _: slave.fmu.doStep(t, h)), None
+        elif way == "C, fmpy's CDLL":
+            step, comp = slave.fmu._functions["fmi2DoStep"], slave.fmu.component
+        elif way != "Python":
+            fns = step_fns[(key, way.startswith("C, PyDLL"))]
+            step, comp = fns[1], fns[4]
 
         def run(n):
             t = clock[key]
-            if step is None:  # the slave's own method
+            if way == "Python":  # the slave's own method
                 for _ in range(n):
                     inst.do_step(t, dt)
                     t += dt
@@ -109,52 +116,55 @@ def run(args, fmus) -> int:
                 f()
         return run
 
+    def prebuilt(i, *args):  # i: 0 setReal, 2 getReal, 3 getInteger, from both handles
+        return {f"C, {'PyDLL' if gil else 'CDLL'}, prebuilt": loop(lambda gil=gil: hot[gil][i](hot[gil][4], *args))
+                for gil in (False, True)}
+
     rl, il, inl = list(reals), list(ints), [vr_in[0]]
     cases = {
         "getReal, 1 value": {
             "fmpy": loop(lambda: wf.getReal([reals[0]])),
-            "C (CDLL)": loop(lambda: cd["fmi2GetReal"](wc, vr1, 1, b1)),
-            "C (PyDLL)": loop(lambda: w_getr(wcv, vr1, n1, b1)),
+            "C, fmpy's CDLL": loop(lambda: cd["fmi2GetReal"](wc, vr1, 1, b1)),
+            **prebuilt(2, vr1, n1, b1),
             "Python": loop(lambda: w_inst.get_real([rl[0]])),
         },
         f"getReal, {len(reals)} values": {
             "fmpy": loop(lambda: wf.getReal(reals)),
-            "C (CDLL)": loop(lambda: cd["fmi2GetReal"](wc, vr_r, len(reals), b_r)),
-            "C (PyDLL)": loop(lambda: w_getr(wcv, vr_r, nr, b_r)),
+            "C, fmpy's CDLL": loop(lambda: cd["fmi2GetReal"](wc, vr_r, len(reals), b_r)),
+            **prebuilt(2, vr_r, nr, b_r),
             "Python": loop(lambda: w_inst.get_real(list(rl))),
         },
         f"getInteger, {len(ints)} values": {
             "fmpy": loop(lambda: wf.getInteger(ints)),
-            "C (CDLL)": loop(lambda: cd["fmi2GetInteger"](wc, vr_i, len(ints), b_i)),
-            "C (PyDLL)": loop(lambda: w_geti(wcv, vr_i, ni, b_i)),
+            "C, fmpy's CDLL": loop(lambda: cd["fmi2GetInteger"](wc, vr_i, len(ints), b_i)),
+            **prebuilt(3, vr_i, ni, b_i),
             "Python": loop(lambda: w_inst.get_integer(list(il))),
         },
         "setReal, 1 value": {
             "fmpy": loop(lambda: wf.setReal(inl, [0.0])),
-            "C (CDLL)": loop(lambda: cd["fmi2SetReal"](wc, vr_in, 1, zero)),
-            "C (PyDLL)": loop(lambda: w_set(wcv, vr_in, n1, zero)),
+            "C, fmpy's CDLL": loop(lambda: cd["fmi2SetReal"](wc, vr_in, 1, zero)),
+            **prebuilt(0, vr_in, n1, zero),
             "Python": loop(lambda: w_inst.set_real(list(inl), [0.0])),
         },
-        "doStep (InputShaper, ZV)": {k: steps(shaper, k) for k in ("fmpy", "C (CDLL)", "C (PyDLL)", "Python")},
-        "doStep (WiperDynamics, rest)": {k: steps(wiper, k) for k in ("fmpy", "C (CDLL)", "C (PyDLL)", "Python")},
+        "doStep (InputShaper, ZV)": {k: steps(shaper, k) for k in ways},
+        "doStep (WiperDynamics, rest)": {k: steps(wiper, k) for k in ways},
     }
-    best = {(c, k): float("inf") for c, ways in cases.items() for k in ways}
+    best = {(c, k): float("inf") for c, runs in cases.items() for k in runs}
     for _ in range(args.blocks):
-        for c, ways in cases.items():
-            for k, run in ways.items():
+        for c, runs in cases.items():
+            for k, run in runs.items():
                 t0 = time.perf_counter()
                 run(args.calls)
                 best[(c, k)] = min(best[(c, k)], (time.perf_counter() - t0) / args.calls)
     errors = [r.text() for s in (wiper, shaper) for r in s.log if r.status >= 2]
     if errors:
         raise SystemExit("an FMI call failed during the benchmark: " + errors[0])
-    ways = list(next(iter(cases.values())))
-    assert all(list(w) == ways for w in cases.values())
+    assert all(tuple(runs) == ways for runs in cases.values())
     print(f"fastest of {args.blocks} interleaved blocks of {args.calls} calls, us per call")
-    print(f"{'call':30s}" + "".join(f"{k:>12s}" for k in ways) + f"{'C(PyDLL)-Python':>17s}")
+    print(f"{'call':30s}" + "".join(f"{k:>20s}" for k in ways) + f"{'PyDLL - Python':>16s}")
     for c in cases:
         row = [1e6 * best[(c, k)] for k in ways]
-        print(f"{c:30s}" + "".join(f"{v:12.2f}" for v in row) + f"{row[2] - row[3]:17.2f}")
+        print(f"{c:30s}" + "".join(f"{v:20.2f}" for v in row) + f"{row[3] - row[4]:16.2f}")
     filt, u = s_inst._filter, 0.25
     core = float("inf")
     for _ in range(args.blocks):

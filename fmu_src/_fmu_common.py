@@ -194,8 +194,8 @@ class GuardedSlave(Fmi2Slave):
     - ``_build(values)``: build the core from the parameter values (``{name: value}``); raise
       an exception whose message names the bad value (logged verbatim);
     - ``_output(name)``: the value of an output or calculated parameter; ``self._current``
-      must map every output name to its current value once the core is built (the fast path
-      of ``get_real``);
+      must map every output name to its current value (a number) once the core is built (the
+      fast path of ``get_real`` and ``get_integer``);
     - ``_step(t, h, values)``: advance the core; ``values`` maps each input name (and
       parameter name) to its value, the inputs validated;
     - ``_core_state()`` / ``_set_core_state(s)``: plain-data copy of the core state;
@@ -397,24 +397,22 @@ class GuardedSlave(Fmi2Slave):
             # The master's hot path: every check of _refuse_step, done cheaply; anything that
             # fails one of them goes to _refuse_step, which decides and words the refusal.
             t, h, now = current_time, step_size, self._time
-            if (self._sticky is None and self._phase == "stepping"
-                    and type(h) is float and 0.0 < h < math.inf
-                    and type(t) is float and abs(t - now) <= TIME_TOL * max(1.0, abs(now))):
-                values = self._values
+            values = self._values
+            ok = (self._sticky is None and self._phase == "stepping"
+                  and type(h) is float and 0.0 < h < math.inf
+                  and type(t) is float and abs(t - now) <= TIME_TOL * max(1.0, abs(now)))
+            if ok:
                 for name, lo, hi in self._input_bounds:
                     value = values[name]
                     if not (type(value) is float and lo <= value <= hi):
+                        ok = False
                         break
-                else:
-                    self._step(t, h, values)
-                    self._time = t + h
-                    self._steps += 1
-                    return True
-            problem = self._refuse_step(t, h)
-            if problem is not None:
-                self._error(problem, sticky=False)
-                return False
-            self._step(t, h, self._values)
+            if not ok:
+                problem = self._refuse_step(t, h)
+                if problem is not None:
+                    self._error(problem, sticky=False)
+                    return False
+            self._step(t, h, values)
             self._time = t + h
             self._steps += 1
             return True
@@ -493,16 +491,21 @@ class GuardedSlave(Fmi2Slave):
             wanted = [names[vr] for vr in vrs]
         except (KeyError, TypeError):
             return None  # a parameter, an input or a bad reference: the slow path handles it
-        if len(wanted) == 1:
+        convert = int if kind == "Integer" else None  # pythonfmu reads Integers with PyLong_AsLong
+        if not wanted:
+            def read(current):
+                return []
+        elif len(wanted) == 1:
             (name,) = wanted
 
             def read(current):
-                return [current[name]]
+                value = current[name]
+                return [convert(value) if convert else value]
         else:
             pick = operator.itemgetter(*wanted)
 
             def read(current):
-                return list(pick(current))
+                return list(map(convert, pick(current))) if convert else list(pick(current))
         self._fast_reads[kind] = (list(vrs), read)
         return read
 
@@ -597,7 +600,7 @@ class GuardedSlave(Fmi2Slave):
     def _output(self, name):
         raise NotImplementedError
 
-    def _step(self, t, h, inputs) -> None:
+    def _step(self, t, h, values) -> None:
         raise NotImplementedError
 
     def _core_state(self):

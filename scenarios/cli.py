@@ -23,10 +23,15 @@ def _default_fmu_dir() -> Path:
     return Path(os.environ.get("WIPER_COSIM_FMU_DIR", "dist"))
 
 
-def ensure_fmus(fmu_dir, rebuild: bool = False, log=None) -> dict:
-    """Paths of the two FMUs in ``fmu_dir``, building them there first if one is missing or
-    was built from other sources than the project's as they are now (when ``build_fmu`` is
-    importable: an FMU records the digest of the sources it bundles)."""
+def ensure_fmus(fmu_dir, rebuild: bool = False, log=None, stale: str = "rebuild") -> dict:
+    """Paths of the two FMUs in ``fmu_dir``, building them there first if one is missing.
+
+    An FMU records the digest of the sources it bundles; when ``build_fmu`` is importable, one
+    built from other sources than the project's as they are now is rebuilt
+    (``stale="rebuild"``) or used as it is with a warning through ``log`` (``stale="warn"``).
+    """
+    if stale not in ("rebuild", "warn"):
+        raise ValueError(f"stale = {stale!r} is not allowed: must be 'rebuild' or 'warn'")
     fmu_dir = Path(fmu_dir)
     paths = {k: fmu_dir / v for k, v in FMU_NAMES.items()}
     try:
@@ -34,21 +39,37 @@ def ensure_fmus(fmu_dir, rebuild: bool = False, log=None) -> dict:
     except ImportError:
         build_fmu = None
     missing = [p.name for p in paths.values() if not p.is_file()]
-    stale = []
+    old = []
     if build_fmu is not None and not rebuild and not missing:
-        stale = [p.name for k, p in paths.items() if build_fmu.built_digest(p) != build_fmu.source_digest(k)]
-    if rebuild or missing or stale:
+        old = [p.name for k, p in paths.items() if build_fmu.built_digest(p) != build_fmu.source_digest(k)]
+        if old and stale == "warn":
+            if log:
+                log(f"warning: {', '.join(old)} in {fmu_dir} built from other sources than these; "
+                    f"used as they are (`wiper-cosim build --out {fmu_dir}` rebuilds them)")
+            old = []
+    if rebuild or missing or old:
         if build_fmu is None:
             raise RuntimeError(
                 f"the FMUs are not in {fmu_dir} and build_fmu is not importable: run `wiper-cosim build` "
                 "from the project folder, or pass --fmu-dir"
             )
         if log:
-            why = (f" ({', '.join(stale)} built from other sources than these)" if stale else "")
+            why = (f" ({', '.join(old)} built from other sources than these)" if old else "")
             log(f"building the FMUs into {fmu_dir}{why} ...")
-        built = build_fmu.build_all(fmu_dir)
+        try:
+            built = build_fmu.build_all(fmu_dir)
+        except OSError as exc:
+            raise RuntimeError(f"cannot build the FMUs into {fmu_dir}: {exc}") from None
         paths = {k: Path(built[k]) for k in ("wiper", "shaper")}
     return {k: str(p) for k, p in paths.items()}
+
+
+def command_fmus(fmu_dir, log=None) -> dict:
+    """``ensure_fmus`` for a command's ``--fmu-dir``: in the default folder (``./dist`` or
+    ``$WIPER_COSIM_FMU_DIR``) FMUs of other sources are rebuilt; in a folder the user named
+    they are used as they are, with a warning (they may be there on purpose)."""
+    fmu_dir = Path(fmu_dir)
+    return ensure_fmus(fmu_dir, log=log, stale="rebuild" if fmu_dir == _default_fmu_dir() else "warn")
 
 
 def _say(msg):
@@ -60,7 +81,7 @@ def _backend(args):
 
     if getattr(args, "in_process", False):
         return BackendSpec("in-process")
-    fmus = ensure_fmus(args.fmu_dir, log=_say)
+    fmus = command_fmus(args.fmu_dir, log=_say)
     return BackendSpec("fmu", fmus["wiper"], fmus["shaper"])
 
 
@@ -270,7 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     def fmu_opts(q):
         q.add_argument("--fmu-dir", default=_default_fmu_dir(), type=Path,
-                       help="where the FMUs are (built there if missing; default: $WIPER_COSIM_FMU_DIR or ./dist)")
+                       help="where the FMUs are (built there if missing; in the default folder also when built "
+                            "from other sources; default: $WIPER_COSIM_FMU_DIR or ./dist)")
         q.add_argument("--in-process", action="store_true",
                        help="run the same loop on the cores instead of the FMUs (reference/debugging)")
         q.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",

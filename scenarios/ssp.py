@@ -523,7 +523,8 @@ def add_export_ssp_parser(subparsers):
     q.add_argument("--out", type=Path, default=None,
                    help="output file (default: FMU-DIR/WiperSystem.ssp, i.e. dist/WiperSystem.ssp)")
     q.add_argument("--fmu-dir", default=_default_fmu_dir(), type=Path,
-                   help="where the FMUs are (built there if missing; default: $WIPER_COSIM_FMU_DIR or ./dist)")
+                   help="where the FMUs are (built there if missing; in the default folder also when built "
+                        "from other sources; default: $WIPER_COSIM_FMU_DIR or ./dist)")
     q.set_defaults(func=cmd_export_ssp)
     return q
 
@@ -532,11 +533,11 @@ def cmd_export_ssp(args) -> int:
     """``wiper-cosim export-ssp``: export, validate, print the path (exit 0; 2 on bad input)."""
     import sys
 
-    from .cli import ensure_fmus
+    from .cli import command_fmus
     from .schema import ScenarioError, load_scenario
 
     sc = load_scenario(args.scenario, args.set)
-    fmus = ensure_fmus(args.fmu_dir, log=lambda m: print(m, file=sys.stderr))
+    fmus = command_fmus(args.fmu_dir, log=lambda m: print(m, file=sys.stderr))
     out = args.out if args.out is not None else Path(args.fmu_dir) / f"{SYSTEM_NAME}.ssp"
     try:
         export_scenario(out, sc, fmus["wiper"], fmus["shaper"])

@@ -182,7 +182,8 @@ def test_shipped_paper_reference_equals_shared_reference():
 
 def test_fmus_built_from_other_sources_are_rebuilt(tmp_path, built_fmus):
     """ensure_fmus reuses FMUs of the current sources and rebuilds one built from others (an
-    edited checkout must not co-simulate yesterday's FMU)."""
+    edited checkout must not co-simulate yesterday's FMU); in a folder the user named it warns
+    and leaves them."""
     import shutil
     import zipfile
 
@@ -206,6 +207,11 @@ def test_fmus_built_from_other_sources_are_rebuilt(tmp_path, built_fmus):
         for name, data in entries.items():
             zf.writestr(name, data)
     assert build_fmu.built_digest(stale) == "f" * 64
+    tampered = stale.read_bytes()
+    cli.command_fmus(d, log=msgs.append)  # a folder the user named: warned, used as it is
+    assert len(msgs) == 1 and msgs[0].startswith("warning: InputShaper.fmu in ") and "used as they are" in msgs[0]
+    assert stale.read_bytes() == tampered
+    msgs.clear()
     cli.ensure_fmus(d, log=msgs.append)
     assert len(msgs) == 1 and "InputShaper.fmu built from other sources than these" in msgs[0], msgs
     assert build_fmu.built_digest(stale) == digest

@@ -413,3 +413,53 @@ def test_reads_follow_the_asked_list_whatever_was_asked_before(wiper_fmu):
         vr_bad = inst.vr("blade.x")  # a Real asked for as an Integer
         inst.fmu.getInteger([inst.vr("contact.mode"), vr_bad])
         assert f"valueReference {vr_bad} is not a Integer variable of this FMU" in inst.messages(ERROR)[-1]
+
+
+def test_empty_reads_and_reads_right_after_a_restored_state(wiper_fmu):
+    """FMI allows nvr = 0; and a restored state is read back exactly, before any step."""
+    reals = ["blade.x", "contact.N", "drive.v", "blade.ax_peak"]
+    ints = ["contact.mode", "contact.n_slip", "contact.n_jump"]
+    with Instance(wiper_fmu) as inst:
+        assert inst.fmu.getReal([]) == [] and inst.fmu.getInteger([]) == []  # before init
+        inst.init(inputs={"drive.v_cmd": 0.25})
+        for k in range(100):
+            inst.step(k * 1e-3, 1e-3)
+        assert inst.fmu.getReal([]) == [] and inst.fmu.getInteger([]) == []
+        vr_r, vr_i = [inst.vr(n) for n in reals], [inst.vr(n) for n in ints]
+        saved = inst.get_state()
+        at_save = (inst.fmu.getReal(vr_r), inst.fmu.getInteger(vr_i))
+        for k in range(100, 300):
+            inst.step(k * 1e-3, 1e-3)
+        assert (inst.fmu.getReal(vr_r), inst.fmu.getInteger(vr_i)) != at_save
+        assert inst.set_state(saved) == OK
+        assert (inst.fmu.getReal(vr_r), inst.fmu.getInteger(vr_i)) == at_save
+        inst.free_state(saved)
+        assert inst.messages(ERROR) == []
+
+
+class _CountingSlave(_OpenBoundSlave):
+    """An Integer output whose current value is kept as a float (the fast read must convert)."""
+
+    @classmethod
+    def variables(cls):
+        return super().variables() + (Var("count", "Integer", "output", "test count"),)
+
+    def _build(self, values):
+        self._current = {"y": 0.0, "count": 0.0}
+
+    def _step(self, t, h, values):
+        self._current["y"] = values["u"]
+        self._current["count"] += 1.0
+
+
+def test_integer_outputs_are_returned_as_int():
+    """pythonfmu reads Integers with PyLong_AsLong, which fails on a float: the slave converts."""
+    slave = _CountingSlave(instance_name="count")
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    for k in range(3):
+        assert slave.do_step(k * 1e-3, 1e-3)
+    for vrs in ([2], [2, 2]):
+        out = slave.get_integer(vrs)
+        assert out == [3] * len(vrs) and all(type(v) is int for v in out)

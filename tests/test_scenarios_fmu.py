@@ -2,6 +2,8 @@
 status checking with the FMU's log, instance reuse, agreement with the in-process loop, the CLI
 end to end."""
 import json
+import signal
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -199,19 +201,17 @@ def test_hot_loop_handles_keep_the_gil_only_for_pythonfmu(cosim):
     spec = spec_of("shaped_zv", "time.t_end=0.2")
     first = cosim.run(spec)
     for slave in (cosim.wiper, cosim.shaper):
-        assert type(slave._hot[0]) is ctypes.PyDLL
+        assert list(slave._hot) == [True] and type(slave._hot[True][0]) is ctypes.PyDLL
     saved = {s: s.md.generationTool for s in (cosim.wiper, cosim.shaper)}
     try:
         for s in saved:
             s.md.generationTool = "some C code generator"
-            s._hot = None
         second = cosim.run(spec)
         for s in saved:
-            assert type(s._hot[0]) is ctypes.CDLL
+            assert type(s._hot[False][0]) is ctypes.CDLL
     finally:
         for s, tool in saved.items():
             s.md.generationTool = tool
-            s._hot = None
     assert second.columns.keys() == first.columns.keys()
     for k in first.columns:
         np.testing.assert_array_equal(first.columns[k], second.columns[k])
@@ -220,17 +220,11 @@ def test_hot_loop_handles_keep_the_gil_only_for_pythonfmu(cosim):
 def test_ctrl_c_inside_an_fmu_is_raised_between_fmi_calls(fmus):
     """A SIGINT that arrives while an FMU's Python code runs (pythonfmu turns an exception there
     into fmi2Fatal) comes out of the master as KeyboardInterrupt, and the FMUs stay usable."""
-    import signal
-    import sys
-
-    import build_fmu
-
     if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         pytest.skip("SIGINT is handled by someone else in this process")
     with master.CoSimulation(fmus["wiper"], fmus["shaper"]) as cs:
         cs.run(spec_of("shaped_zv", "time.t_end=0.01"))  # loads the FMU's private package
-        digest = build_fmu.built_digest(fmus["shaper"])
-        cls = sys.modules[f"{build_fmu.FMUS['shaper'].prefix}_{digest[:12]}.input_shaper"].InputShaper
+        cls = bundled_class(fmus, "shaper")
         original, calls = cls.do_step, []
 
         def do_step(self, t, h, *rest):
@@ -250,4 +244,57 @@ def test_ctrl_c_inside_an_fmu_is_raised_between_fmi_calls(fmus):
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
         assert not [r for s in (cs.wiper, cs.shaper) for r in s.log if r.status >= 2]
         again = cs.run(spec_of("shaped_zv", "time.t_end=0.05"))
+        assert again.columns["time"][-1] == pytest.approx(0.05)
+
+
+def bundled_class(fmus, key):
+    """The slave class inside a loaded FMU (its private package, in this process's sys.modules)."""
+    import build_fmu
+
+    fmu = build_fmu.FMUS[key]
+    digest = build_fmu.built_digest(fmus[key])
+    return getattr(sys.modules[f"{fmu.prefix}_{digest[:12]}.{fmu.slave}"], fmu.model)
+
+
+def test_ctrl_c_wins_over_the_failure_it_interrupted(fmus):
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("SIGINT is handled by someone else in this process")
+    with master.CoSimulation(fmus["wiper"], fmus["shaper"]) as cs:
+        cs.run(spec_of("shaped_zv", "time.t_end=0.01"))
+        cls = bundled_class(fmus, "shaper")
+        original = cls.do_step
+
+        def do_step(self, t, h, *rest):  # Ctrl-C, then this step is refused (fmi2Discard)
+            signal.raise_signal(signal.SIGINT)
+            return False
+
+        cls.do_step = do_step
+        try:
+            with pytest.raises(KeyboardInterrupt) as info:
+                cs.run(spec_of("shaped_zv", "time.t_end=0.1"))
+        finally:
+            cls.do_step = original
+        assert isinstance(info.value.__cause__, master.CoSimError)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_an_fmu_answer_c_cannot_carry_stops_the_run_with_a_cosim_error(fmus):
+    """pythonfmu reports OK but leaves a Python error set when a value does not convert (here a
+    getReal answered with text): the master stops with a CoSimError, and the FMUs recover."""
+    with master.CoSimulation(fmus["wiper"], fmus["shaper"]) as cs:
+        cs.run(spec_of("baseline", "time.t_end=0.01"))
+        cls = bundled_class(fmus, "wiper")
+        original = cls.get_real
+
+        def get_real(self, vrs):
+            return ["not a number"] * len(vrs) if self._steps == 20 else original(self, vrs)
+
+        cls.get_real = get_real
+        try:
+            with pytest.raises(master.CoSimError) as info:
+                cs.run(spec_of("baseline", "time.t_end=0.1"))
+        finally:
+            cls.get_real = original
+        assert "an FMI call raised TypeError at t = 0.019 s" in str(info.value)
+        again = cs.run(spec_of("baseline", "time.t_end=0.05"))
         assert again.columns["time"][-1] == pytest.approx(0.05)
