@@ -157,7 +157,7 @@ def built_digest(path) -> str | None:
             for name in zf.namelist():
                 parts = name.split("/")
                 if len(parts) == 3 and parts[0] == "resources" and parts[2] == "__init__.py" \
-                        and parts[1].startswith(("wipercosim_wd_", "wipercosim_is_")):
+                        and parts[1].startswith(tuple(f.prefix + "_" for f in FMUS.values())):
                     m = re.search(r'^BUILD_DIGEST = "([0-9a-f]{64})"$', zf.read(name).decode("utf-8", "replace"),
                                   re.MULTILINE)
                     if m:

@@ -1,4 +1,5 @@
-"""The benchmarks' FMUs: built (or reused) in a folder the user names, else in a temporary one."""
+"""The benchmarks' FMUs: in a folder the user names (built there if missing or built from other
+sources: a benchmark measures the code as it is), else built in a temporary one."""
 from __future__ import annotations
 
 import contextlib
