@@ -36,6 +36,32 @@ def cosim(fmus):
 def spec_of(name, *overrides):
     return runner.resolve(schema.load_scenario(name, list(overrides)))
 
+def poison_command(monkeypatch, index, value):
+    """Make the master's command sample ``index`` be ``value`` (undone with the monkeypatch)."""
+    real = master.command_samples
+
+    def bad(spec):
+        u = real(spec)
+        u[index] = value
+        return u
+
+    monkeypatch.setattr(master, "command_samples", bad)
+
+
+def bundled_class(fmus, key):
+    """The slave class inside a loaded FMU (its private package, in this process's sys.modules)."""
+    import build_fmu
+
+    fmu = build_fmu.FMUS[key]
+    digest = build_fmu.built_digest(fmus[key])
+    return getattr(sys.modules[f"{fmu.prefix}_{digest[:12]}.{fmu.slave}"], fmu.model)
+
+
+def needs_default_sigint():
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("SIGINT is handled by someone else in this process")
+
+
 
 def decimated(columns, every=DECIMATE):
     return rio.Table.from_columns({k: np.asarray(v)[::every] for k, v in columns.items()})
@@ -92,21 +118,14 @@ def test_instances_are_reused_with_reset(cosim):
 def test_discard_stops_the_run_with_the_fmu_log_and_time(cosim, monkeypatch):
     cosim.run(spec_of("shaped_zv", "time.t_end=0.05"))  # both FMUs loaded
     spec = spec_of("baseline", "time.t_end=0.3")
-    real = master.command_samples
-
-    def bad(s):
-        u = real(s)
-        u[100] = 1e6  # far beyond the drive's limit: the wiper FMU refuses the step
-        return u
-
-    monkeypatch.setattr(master, "command_samples", bad)
+    poison_command(monkeypatch, 100, 1e6)  # far beyond the drive's limit: the wiper FMU refuses the step
     with pytest.raises(master.CoSimError) as info:
         cosim.run(spec)
     err = info.value
     assert err.instance == "WiperDynamics" and err.function == "fmi2DoStep"
     assert err.status in (2, 3, 4) and err.time == pytest.approx(0.1)
     assert "t = 0.1 s" in str(err) and "drive.v_cmd" in str(err)
-    monkeypatch.setattr(master, "command_samples", real)
+    monkeypatch.undo()
     ok = cosim.run(spec)  # the instance recovers through reset
     assert ok.columns["time"][-1] == pytest.approx(0.3)
 
@@ -120,14 +139,7 @@ def test_cli_run_and_failure_exit_codes(fmus, tmp_path, capsys, monkeypatch):
     assert doc["info"]["backend"] == "fmu" and doc["run"]["shaper"]["method"] == "zv"
     table = rio.read_csv(out / "timeseries.csv")
     assert table.names[0] == "time" and "drive.v_cmd" in table.names and "contact.mode" in table.names
-    real = master.command_samples
-
-    def bad(s):
-        u = real(s)
-        u[50] = float("inf")
-        return u
-
-    monkeypatch.setattr(master, "command_samples", bad)
+    poison_command(monkeypatch, 50, float("inf"))
     capsys.readouterr()
     rc = cli.main(["run", "baseline", "--fmu-dir", str(fmu_dir), "--set", "time.t_end=0.2", "--out", str(tmp_path / "bad")])
     err = capsys.readouterr().err
@@ -154,14 +166,7 @@ def test_each_fmu_log_reaches_its_own_slave(cosim, monkeypatch):
     # with both FMUs loaded in one process (fmpy's logger proxy would send every message to the
     # FMU instantiated last), a shaper failure is reported by the shaper with its own message
     cosim.run(spec_of("shaped_zv", "time.t_end=0.05"))
-    real = master.command_samples
-
-    def bad(s):
-        u = real(s)
-        u[20] = float("nan")
-        return u
-
-    monkeypatch.setattr(master, "command_samples", bad)
+    poison_command(monkeypatch, 20, float("nan"))
     with pytest.raises(master.CoSimError) as info:
         cosim.run(spec_of("shaped_zv", "time.t_end=0.1"))
     assert info.value.instance == "InputShaper" and info.value.time == pytest.approx(0.02)
@@ -217,11 +222,10 @@ def test_hot_loop_handles_keep_the_gil_only_for_pythonfmu(cosim):
         np.testing.assert_array_equal(first.columns[k], second.columns[k])
 
 
-def test_ctrl_c_inside_an_fmu_is_raised_between_fmi_calls(fmus):
+def test_ctrl_c_inside_an_fmu_is_raised_between_fmi_calls(fmus, monkeypatch):
     """A SIGINT that arrives while an FMU's Python code runs (pythonfmu turns an exception there
     into fmi2Fatal) comes out of the master as KeyboardInterrupt, and the FMUs stay usable."""
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        pytest.skip("SIGINT is handled by someone else in this process")
+    needs_default_sigint()
     with master.CoSimulation(fmus["wiper"], fmus["shaper"]) as cs:
         cs.run(spec_of("shaped_zv", "time.t_end=0.01"))  # loads the FMU's private package
         cls = bundled_class(fmus, "shaper")
@@ -234,12 +238,10 @@ def test_ctrl_c_inside_an_fmu_is_raised_between_fmi_calls(fmus):
                 calls.append("after the signal")
             return original(self, t, h, *rest)
 
-        cls.do_step = do_step
-        try:
-            with pytest.raises(KeyboardInterrupt):
-                cs.run(spec_of("shaped_zv", "time.t_end=0.5"))
-        finally:
-            cls.do_step = original
+        monkeypatch.setattr(cls, "do_step", do_step)
+        with pytest.raises(KeyboardInterrupt):
+            cs.run(spec_of("shaped_zv", "time.t_end=0.5"))
+        monkeypatch.undo()
         assert "after the signal" in calls and len(calls) == 51  # the step finished, no other began
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
         assert not [r for s in (cs.wiper, cs.shaper) for r in s.log if r.status >= 2]
@@ -247,38 +249,23 @@ def test_ctrl_c_inside_an_fmu_is_raised_between_fmi_calls(fmus):
         assert again.columns["time"][-1] == pytest.approx(0.05)
 
 
-def bundled_class(fmus, key):
-    """The slave class inside a loaded FMU (its private package, in this process's sys.modules)."""
-    import build_fmu
-
-    fmu = build_fmu.FMUS[key]
-    digest = build_fmu.built_digest(fmus[key])
-    return getattr(sys.modules[f"{fmu.prefix}_{digest[:12]}.{fmu.slave}"], fmu.model)
-
-
-def test_ctrl_c_wins_over_the_failure_it_interrupted(fmus):
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        pytest.skip("SIGINT is handled by someone else in this process")
+def test_ctrl_c_wins_over_the_failure_it_interrupted(fmus, monkeypatch):
+    needs_default_sigint()
     with master.CoSimulation(fmus["wiper"], fmus["shaper"]) as cs:
         cs.run(spec_of("shaped_zv", "time.t_end=0.01"))
-        cls = bundled_class(fmus, "shaper")
-        original = cls.do_step
-
         def do_step(self, t, h, *rest):  # Ctrl-C, then this step is refused (fmi2Discard)
             signal.raise_signal(signal.SIGINT)
             return False
 
-        cls.do_step = do_step
-        try:
-            with pytest.raises(KeyboardInterrupt) as info:
-                cs.run(spec_of("shaped_zv", "time.t_end=0.1"))
-        finally:
-            cls.do_step = original
+        monkeypatch.setattr(bundled_class(fmus, "shaper"), "do_step", do_step)
+        with pytest.raises(KeyboardInterrupt) as info:
+            cs.run(spec_of("shaped_zv", "time.t_end=0.1"))
+        monkeypatch.undo()
         assert isinstance(info.value.__cause__, master.CoSimError)
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
-def test_an_fmu_answer_c_cannot_carry_stops_the_run_with_a_cosim_error(fmus):
+def test_an_fmu_answer_c_cannot_carry_stops_the_run_with_a_cosim_error(fmus, monkeypatch):
     """pythonfmu reports OK but leaves a Python error set when a value does not convert (here a
     getReal answered with text): the master stops with a CoSimError, and the FMUs recover."""
     with master.CoSimulation(fmus["wiper"], fmus["shaper"]) as cs:
@@ -289,12 +276,10 @@ def test_an_fmu_answer_c_cannot_carry_stops_the_run_with_a_cosim_error(fmus):
         def get_real(self, vrs):
             return ["not a number"] * len(vrs) if self._steps == 20 else original(self, vrs)
 
-        cls.get_real = get_real
-        try:
-            with pytest.raises(master.CoSimError) as info:
-                cs.run(spec_of("baseline", "time.t_end=0.1"))
-        finally:
-            cls.get_real = original
+        monkeypatch.setattr(cls, "get_real", get_real)
+        with pytest.raises(master.CoSimError) as info:
+            cs.run(spec_of("baseline", "time.t_end=0.1"))
+        monkeypatch.undo()
         assert "an FMI call raised TypeError at t = 0.019 s" in str(info.value)
         again = cs.run(spec_of("baseline", "time.t_end=0.05"))
         assert again.columns["time"][-1] == pytest.approx(0.05)
