@@ -154,8 +154,11 @@ def _friction_hint(args, exc) -> str:
     sets = [s.split("=", 1)[0].strip() for s in getattr(args, "set", [])]
     text = str(exc)
     if "contact.mu" in sets and "contact.mu_s" not in sets and "mu_s" in text:
+        from wiper_model import WiperParameters
+
+        d = WiperParameters()
         return (" (--set changes only the parameters it names; the friction study links them, "
-                "contact.mu_s = 1.2 x contact.mu: add --set contact.mu_s=VALUE)")
+                f"contact.mu_s = {d.mu_s / d.mu_k:.5g} x contact.mu, the defaults' ratio: add --set contact.mu_s=VALUE)")
     return ""
 
 

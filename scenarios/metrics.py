@@ -36,9 +36,10 @@ Vibration
     (input shaping's "residual vibration").
 
 Stick-slip and jump (from ``contact.mode`` sampled at each communication point: 0 stick,
-1 slip, 2 flight; each sample stands for the step ``[t_i, t_i + dt)``)
-    ``stick_slip(t, mode)``: the stick time fraction (samples in stick / all samples), the number
-    of stick -> slip transitions (sample ``i-1`` stick, sample ``i`` slip) and slip -> stick.
+1 slip, 2 flight, 3 flip; each sample stands for the step ``[t_i, t_i + dt)``)
+    ``stick_slip(t, mode)``: the stick, slip and flip time fractions (samples in the mode / all
+    samples), the number of stick -> slip transitions (sample ``i-1`` stick, sample ``i`` slip),
+    of slip -> stick, and of entries into the lip's flip (``flips``).
     ``jump(t, mode)``: the number of lift-offs (entries into flight, a run starting in flight
     counts one), the time of the first and the total lifted time (flight samples times dt).
     A flight shorter than one communication step between two samples is not seen: the counts
@@ -239,6 +240,7 @@ def stick_slip(t, mode) -> dict:
         "flip_fraction": float(np.mean(m == FLIP)),
         "stick_to_slip": int(np.sum((prev == STICK) & (cur == SLIP))),
         "slip_to_stick": int(np.sum((prev == SLIP) & (cur == STICK))),
+        "flips": int(np.sum((prev != FLIP) & (cur == FLIP))),
     }
 
 

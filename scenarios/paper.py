@@ -39,7 +39,7 @@ from .paper_report import claims_rows, counterfactual_rows, report_markdown, tab
 from .results import failures, sweep_rows, write_run
 
 __all__ = ["run_paper", "find_reference_dir", "check_study_dir", "counterfactuals", "SINGLE_RUNS", "STUDIES",
-           "INCOMPLETE_MARKER", "CALIBRATED_FIT"]
+           "INCOMPLETE_MARKER"]
 
 #: The file that marks a study folder still being written.
 INCOMPLETE_MARKER = "INCOMPLETE"
@@ -57,14 +57,8 @@ STUDIES = (
 )
 
 
-#: The calibration's closest fit to Table 2 (docs/model.md, "Calibration and the shaping-benefit map"),
-#: reproduced by ``wiper-cosim calibrate --target paper --set drive.model=ramp --set
-#: blade.lip_model=fixed --free drive.t_rev,contact.mu_s,contact.stribeck_ratio,contact.v_s,arm.zeta_x,
-#: contact.zeta_n,blade.zeta_lip,contact.angle --screen 64`` (contact.angle 16.12 fitted: the paper's 16 kept).
-#: Not the default (yet): it switches the lip's flip off and is a sharp optimum.
-CALIBRATED_FIT = {"drive.model": "ramp", "drive.t_rev": 0.267, "blade.lip_model": "fixed", "contact.mu_s": 0.325,
-                  "contact.stribeck_ratio": 0.325 / 0.30, "contact.v_s": 0.0107, "arm.zeta_x": 0.0246,
-                  "contact.zeta_n": 0.018, "blade.zeta_lip": 0.40}
+#: The contact angles the paper names as its study's ends (section 3.4), deg.
+ANGLE_ENDS = (9.4, 18.5)
 
 
 def counterfactuals(params) -> tuple:
@@ -94,9 +88,11 @@ def counterfactuals(params) -> tuple:
         (f"cf_ideal_lip_{other}_zv", "ideal_zv", lip, f"ideal drive, {lip_text}"),
         (f"cf_breakaway_{brk_name}", "baseline", brk, brk_text),
         (f"cf_breakaway_{brk_name}_zv", "shaped_zv", brk, brk_text),
-        # not one cause but the calibration's closest fit, so the report can show it first
-        ("cf_calibrated", "baseline", CALIBRATED_FIT, "the calibration's closest fit to Table 2"),
-        ("cf_calibrated_zv", "shaped_zv", CALIBRATED_FIT, "the calibration's closest fit to Table 2"),
+    ) + tuple(
+        # the paper's contact-angle ends with the other lip model: with the lip fixed the angle acts only
+        # through the preloads, with the flip through the lip's geometry (docs/model.md)
+        (f"cf_angle_{a:g}_lip_{other}", "baseline", {"contact.angle": a, **lip}, f"contact.angle = {a:g} deg, {lip_text}")
+        for a in ANGLE_ENDS
     )
 
 

@@ -318,7 +318,34 @@ def _cf_names(cf_defs) -> dict:
     out = {k: d[0] for k, d in zip(keys, cf_defs)}
     out["lip_text"] = cf_defs[0][3]
     out["brk_text"] = cf_defs[4][3]
+    out["angles"] = {d[2]["contact.angle"]: d[0] for d in cf_defs[len(keys):] if "contact.angle" in d[2]}
     return out
+
+
+def _flip_count(res) -> int:
+    """Entries into the lip's flip over a run (sampled at the communication points)."""
+    return res.metrics["stick_slip"]["flips"]
+
+
+def _angle_why(runs, cf, p, nominal):
+    """What the contact angle does with the other lip model: the counterfactual runs at the paper's ends
+    against ``cf['lip']`` (the baseline angle). Returns ``(text, evidence)``; empty without them."""
+    if not cf.get("angles"):
+        return "", ()
+    ref = runs[cf["lip"]]
+    bits = []
+    for a, name in sorted(cf["angles"].items()):
+        r = runs[name]
+        n = _flip_count(r)
+        bits.append(f"{a:g} deg: noise {_pf(_pct(_peak(r, 'x'), _peak(ref, 'x')))} / {_pf(_pct(_peak(r, 'y'), _peak(ref, 'y')))}, "
+                    f"{n} flip{'s' if n != 1 else ''} (`{name}`)")
+    text = (f". With {cf['lip_text']}, against {nominal:g} deg (`{cf['lip']}`, {_flip_count(ref)} flips): " + "; ".join(bits) + ".")
+    if p.lip_model != "flip":
+        text += (" With the lip fixed (the defaults) the angle enters only through the preloads; with the flip it "
+                 "sets the lip's geometry, and the flip needs tan(angle) < mu_s (here tan(angle) < "
+                 f"{p.mu_s:g}: angles below {math.degrees(math.atan(p.mu_s)):.1f} deg), or the held tip slips "
+                 "and the lip is dragged instead.")
+    return text, (cf["lip"], *cf["angles"].values())
 
 
 def _shaping_candidates(cf, lip_default) -> list:
@@ -606,8 +633,10 @@ def claims_rows(runs, study_rows, scen, paper_rows, param_rows, studies, cf_defs
         ours = "; ".join(f"{r['value']:g} {r['unit']}: noise {_pf(r['noise_x_pct'])} / {_pf(r['noise_y_pct'])}"
                          for r in ang)
         why = "; ".join(f"at {r['value']:g} {r['unit']}: " + _parametric_text(r, o, False) for r, (_, o) in zip(ang, res))
+        more, evidence = _angle_why(runs, cf, p, ang[0]["nominal"])
         rows.append(_row(f"contact.angle {ends} deg: {claim_text}", "section 3.4",
-                         f"noise falls at {ends} deg (against {ang[0]['nominal']:g})", ours, grade, why))
+                         f"noise falls at {ends} deg (against {ang[0]['nominal']:g})", ours, grade, why + more,
+                         evidence, bool(evidence)))
     return rows
 
 
@@ -624,6 +653,14 @@ def _drive_text(p) -> str:
 
 def _md_cell(text) -> str:
     return str(text).replace("|", "/").replace("\n", " ")
+
+
+def is_calibrated_fit(p) -> bool:
+    """True when the parameters ``p`` (``WiperParameters``) hold the calibration's closest fit."""
+    from wiper_model.params import CALIBRATED_FIT
+
+    names = p.to_names()
+    return all(names[k] == v for k, v in CALIBRATED_FIT.items())
 
 
 def _first_paragraph(runs, claims, cf) -> str:
@@ -650,15 +687,12 @@ def _first_paragraph(runs, claims, cf) -> str:
             f"**The magnitudes.** The baseline peaks at {pk['x'][0]:.3g} / {pk['y'][0]:.3g} m/s^2, "
             + " and ".join(f"{pk[d][0] / float(r['paper'].split()[0]):.2g}x" for d, r in zip("xy", mag_rows))
             + f" the paper's {mag_rows[0]['paper']} / {mag_rows[1]['paper']}.")
-    if "cf_calibrated" in runs and "cf_calibrated_zv" in runs:
-        cb, cz = runs["cf_calibrated"], runs["cf_calibrated_zv"]
+    if is_calibrated_fit(p):
         para.append(
-            "**The closest fit.** No setting we found gives both the paper's magnitudes and its shaping benefit: "
-            "the calibration's closest fit (`cf_calibrated`: ramp drive, lip flip off, fitted friction and damping; "
-            f"docs/model.md, \"Calibration\") peaks at {_peak(cb, 'x'):.3g} / {_peak(cb, 'y'):.3g} m/s^2, and ZV "
-            f"changes its peaks by {_pf(_pct(_peak(cz, 'x'), _peak(cb, 'x')))} / {_pf(_pct(_peak(cz, 'y'), _peak(cb, 'y')))} "
-            f"and its spectral peak by {_pf(_pct(_spec_amp(cz, 'x'), _spec_amp(cb, 'x')))} / "
-            f"{_pf(_pct(_spec_amp(cz, 'y'), _spec_amp(cb, 'y')))} (`cf_calibrated_zv`).")
+            "**The defaults are the closest fit.** No setting we found gives both the paper's magnitudes and its "
+            "shaping benefit: the defaults are the calibration's closest fit to Table 2 (ramp drive, lip fixed on "
+            "its stop, fitted friction and damping; docs/model.md, \"Defaults from the calibration\"), so the "
+            "numbers above are the best agreement this model reaches.")
     par = [r for r in claims if r["source"] == "section 3.4"]
     noise_up = [r["claim"].split(":")[0] for r in par if "noise x rises" in r["why"] or "noise y rises" in r["why"]]
     vib_down = [r["claim"].split(":")[0] for r in par if "vibration x falls" in r["why"] or "vibration y falls" in r["why"]]

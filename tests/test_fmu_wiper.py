@@ -169,7 +169,7 @@ def test_reset_gives_a_fresh_instance(wiper_fmu):
         first = _run_from(inst, 0, 80, h)
         assert inst.terminate() == OK
         assert inst.reset() == OK
-        assert inst.get("drive.model") == "servo"  # parameters back to their start values
+        assert inst.get("drive.model") == "ramp"  # parameters back to their start values
         inst.init(IDEAL)
         np.testing.assert_array_equal(_run_from(inst, 0, 80, h), first)
 
@@ -246,4 +246,4 @@ def test_mixed_reads_of_outputs_parameters_and_inputs(wiper_fmu):
         assert single[1] == 7.0 and single[2] == 0.1 and single[0] == single[-1]
         assert inst.fmu.getInteger([inst.vr("contact.mode"), inst.vr("contact.n_slip")]) == [
             inst.get("contact.mode"), inst.get("contact.n_slip")]
-        assert inst.get("drive.model") == "servo"
+        assert inst.get("drive.model") == "ramp"

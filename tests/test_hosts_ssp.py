@@ -163,7 +163,7 @@ def test_validator_checks_connections(exported, tmp_path):
 def test_validator_checks_parameter_sets(exported, tmp_path):
     bad = rewrite(exported["baseline"], tmp_path / "b.ssp", "resources/wiper.ssv",
                   lambda b: b.replace(b'name="arm.F0"', b'name="arm.F1"').replace(
-                      b'<ssv:String value="servo" />', b'<ssv:Real value="1.0" />'))
+                      b'<ssv:String value="ramp" />', b'<ssv:Real value="1.0" />'))
     problems = ssp.validate_ssp(bad)
     assert any("parameter 'arm.F1' is not a variable" in p for p in problems), problems
     assert any("parameter 'drive.model' is given as Real but is String" in p for p in problems), problems

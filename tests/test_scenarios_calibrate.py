@@ -13,7 +13,11 @@ from scenarios import calibrate as C
 from scenarios import cli
 from scenarios import shaping_map as SM
 
-RAMP_FIXED = {"drive.model": "ramp", "blade.lip_model": "fixed"}
+#: The fits below start from a fixed base, not from the defaults (which are themselves the paper fit):
+#: the ramp drive and the fixed lip with the uncalibrated v2 friction and damping.
+RAMP_FIXED = {"drive.model": "ramp", "blade.lip_model": "fixed", "drive.t_rev": 0.1, "contact.mu_s": 0.36,
+              "contact.stribeck_ratio": 1.2, "contact.v_s": 0.02, "arm.zeta_x": 0.03, "contact.zeta_n": 0.03,
+              "blade.zeta_lip": 0.2}
 
 
 def base_names(**kw):
@@ -265,8 +269,9 @@ def test_the_fmus_confirm_the_in_process_point(built_fmus):
 def test_calibrate_command_writes_calibration_json(tmp_path, capsys):
     f = write(tmp_path / "t.csv", "quantity,direction,value,weight\npeak_acceleration,x,12,10\n")
     out = tmp_path / "cal"
-    rc = cli.main(["calibrate", "--target", str(f), "--free", "drive.t_rev=0.05:0.2", "--set", "drive.model=ramp",
-                   "--set", "blade.lip_model=fixed", "--starts", "1", "--max-evals", "6", "--t-end", "3",
+    sets = [a for k, v in RAMP_FIXED.items() for a in ("--set", f"{k}={v}")]
+    rc = cli.main(["calibrate", "--target", str(f), "--free", "drive.t_rev=0.05:0.2", *sets,
+                   "--starts", "1", "--max-evals", "6", "--t-end", "3",
                    "--workers", "1", "--no-confirm", "--out", str(out)])
     cap = capsys.readouterr()
     assert rc == 0, cap.err
@@ -282,7 +287,8 @@ def test_calibrate_command_writes_calibration_json(tmp_path, capsys):
     (["--target", "{d}/bad.csv"], "{d}/bad.csv, row 2, column quantity: 'peak' is not a target quantity"),
     (["--target", "paper", "--free", "contact.muu"], "--free 'contact.muu': 'contact.muu' is not a model parameter"),
     (["--target", "paper", "--free", "contact.mu_s=0:1"], "--free 'contact.mu_s=0:1': bounds [0, 1] are outside the range"),
-    (["--target", "paper", "--free", "drive.t_rev"], "--free 'drive.t_rev': drive.t_rev has no effect with drive.model = 'servo'"),
+    (["--target", "paper", "--set", "drive.model=servo", "--free", "drive.t_rev"],
+     "--free 'drive.t_rev': drive.t_rev has no effect with drive.model = 'servo'"),
     (["--target", "paper", "--set", "contact.mu_s=9"], "contact.mu_s = 9.0 is not allowed"),
     (["--target", "paper", "--starts", "0"], "--starts 0 is not allowed: must be an integer >= 1"),
     (["--target", "paper", "--screen", "-1"], "--screen -1 is not allowed: must be an integer >= 0"),

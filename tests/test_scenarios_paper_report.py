@@ -218,12 +218,37 @@ def test_counterfactuals_change_one_thing_relative_to_the_defaults():
     from wiper_model import WiperParameters
 
     d = paper.counterfactuals(WiperParameters())
-    assert [n for n, *_ in d] == ["cf_lip_fixed", "cf_lip_fixed_zv", "cf_ideal_lip_fixed", "cf_ideal_lip_fixed_zv",
-                                  "cf_breakaway_step", "cf_breakaway_step_zv", "cf_calibrated", "cf_calibrated_zv"]
-    assert d[6][2] == d[7][2] == paper.CALIBRATED_FIT
+    assert [n for n, *_ in d] == ["cf_lip_flip", "cf_lip_flip_zv", "cf_ideal_lip_flip", "cf_ideal_lip_flip_zv",
+                                  "cf_breakaway_step", "cf_breakaway_step_zv", "cf_angle_9.4_lip_flip",
+                                  "cf_angle_18.5_lip_flip"]
+    assert d[0][2] == d[1][2] == {"blade.lip_model": "flip"}
+    assert d[7][2] == {"contact.angle": 18.5, "blade.lip_model": "flip"}
     assert d[4][2] == {"contact.stribeck_ratio": 1.0}
-    other = paper.counterfactuals(WiperParameters(lip_model="fixed", stribeck_ratio=1.0))
-    assert other[0][0] == "cf_lip_flip" and other[0][2] == {"blade.lip_model": "flip"}
+    other = paper.counterfactuals(WiperParameters(lip_model="flip", stribeck_ratio=1.0))
+    assert other[0][0] == "cf_lip_fixed" and other[0][2] == {"blade.lip_model": "fixed"}
     p = WiperParameters(stribeck_ratio=1.0)
     assert other[4][0] == "cf_breakaway_smooth"
     assert other[4][2]["contact.stribeck_ratio"] == pytest.approx(p.mu_s / p.mu_k)
+
+
+def test_the_defaults_are_the_calibrated_fit_and_the_report_says_so():
+    from wiper_model import WiperParameters
+    from wiper_model.params import CALIBRATED_FIT
+
+    names = WiperParameters().to_names()
+    assert {k: names[k] for k in CALIBRATED_FIT} == CALIBRATED_FIT
+    assert pr.is_calibrated_fit(WiperParameters())
+    assert not pr.is_calibrated_fit(WiperParameters(lip_model="flip"))
+    assert not pr.is_calibrated_fit(WiperParameters(t_rev_s=0.268))
+
+
+def test_the_contact_angle_row_shows_the_angle_through_the_flip(study):
+    """With the lip fixed the angle acts only through the preloads: the row cites the flip runs at the
+    paper's ends, and the calibrated mu_s = 0.325 < tan(18.5 deg) lets the lip flip at 9.4 deg only."""
+    _, summary = study
+    row = next(r for r in summary["claims"] if r["claim"].startswith("contact.angle"))
+    assert row["causal"] and set(row["evidence"]) == {"cf_lip_flip", "cf_angle_9.4_lip_flip", "cf_angle_18.5_lip_flip"}
+    flips = {a: int(re.search(rf"{a} deg: noise [^,]+, (\d+) flips? \(`cf_angle_", row["why"]).group(1))
+             for a in ("9.4", "18.5")}
+    assert flips["9.4"] >= 2 and flips["18.5"] == 0, row["why"]   # one per reversal of the short run
+    assert "angles below 18.0 deg" in row["why"]

@@ -9,12 +9,17 @@ import pytest
 from wiper_model import FLIGHT, FLIP, SLIP, STICK, PARAMETER_SPECS, WiperParameters, WiperStepper, simulate, square_command
 from wiper_model.model import coeffs, forces
 
+#: The invariant cases run with the lip's flip on (every mode reachable), plus the defaults (lip fixed).
 CASES = {
-    "servo": {},
-    "ideal-step": {"drive_model": "ideal"},
-    "ideal-liftoff-2N": {"drive_model": "ideal", "F0": 2.0},
-    "high-friction": {"mu_k": 0.56, "mu_s": 0.672},
+    "servo": {"drive_model": "servo", "lip_model": "flip"},
+    "ideal-step": {"drive_model": "ideal", "lip_model": "flip"},
+    "ideal-liftoff-2N": {"drive_model": "ideal", "F0": 2.0, "lip_model": "flip"},
+    "high-friction": {"drive_model": "servo", "mu_k": 0.56, "mu_s": 0.672, "lip_model": "flip"},
+    "defaults": {},
 }
+#: The flip study's friction: the flip needs tan(theta_F) < mu_s, and the calibrated mu_s = 0.325
+#: allows it only below 18.0 deg, so the paper's 18.5 deg needs the v2 choice mu_s = 0.36.
+FLIP_18 = {"lip_model": "flip", "drive_model": "servo", "mu_s": 0.36, "stribeck_ratio": 1.2, "v_s": 0.02}
 
 
 def _walk(params, t_end, dt=1e-3):
@@ -37,8 +42,10 @@ def test_contact_invariants(case):
             # the friction law's direction is the lip tip's velocity: friction power never positive
             assert st.s * vE > 0.0
             x, vx, y, vy, xE, vE_, xB, vB = st._st[:8]
-            _, _, aE, _, _, _ = forces(c, SLIP, st.s, st.sg, x, vx, y, vy, xE, vE_, xB, vB)
-            friction = c.m_l * aE - P  # force of the glass on the lip tip
+            # force of the glass on the lip tip, from one evaluation at the step's end state (the
+            # outputs N, P are the last substep's, evaluated at its predicted velocities)
+            _, _, aE, _, P_end, _ = forces(c, SLIP, st.s, st.sg, x, vx, y, vy, xE, vE_, xB, vB)
+            friction = c.m_l * aE - P_end
             assert friction * vE <= 1e-6
         elif mode == STICK:
             assert abs(P) <= p.mu_s * N * (1 + 1e-9) + 1e-9
@@ -47,7 +54,7 @@ def test_contact_invariants(case):
             assert N == 0.0
         else:
             assert mode == FLIP and vE == 0.0 and abs(o["contact.lip_angle"]) <= math.radians(p.theta_F_deg) + 1e-12
-    assert {STICK, SLIP, FLIP} <= seen
+    assert ({STICK, SLIP, FLIP} if p.lip_model == "flip" else {STICK, SLIP}) <= seen
     if case == "ideal-liftoff-2N":
         assert FLIGHT in seen
 
@@ -91,7 +98,7 @@ def test_contact_angle_acts_through_the_flip_geometry():
     peaks = {}
     for lip in ("flip", "fixed"):
         for angle in (9.0, 18.5):
-            r = simulate(WiperParameters(theta_F_deg=angle, lip_model=lip), square_command, 1.6, 1e-3)
+            r = simulate(WiperParameters(**{**FLIP_18, "theta_F_deg": angle, "lip_model": lip}), square_command, 1.6, 1e-3)
             peaks[lip, angle] = r["blade.ay_peak"][-1]
     # with the flip the angle changes the reversal's normal-direction peak several-fold ...
     assert peaks["flip", 18.5] > 2.0 * peaks["flip", 9.0]
@@ -139,9 +146,12 @@ def test_a_lip_leaning_beyond_the_friction_angle_does_not_flip():
     friction cannot (tan(theta_F) >= mu_s) the tip slips first and the lip is dragged the wrong
     way through the reversal (the chatter regime of a set lip): no flip, and the contact angle
     then acts only through the preloads."""
-    p = WiperParameters(theta_F_deg=25.0, mu_k=0.3, mu_s=0.36)  # tan(25 deg) = 0.466 > 0.36
+    p = WiperParameters(**{**FLIP_18, "theta_F_deg": 25.0})  # tan(25 deg) = 0.466 > 0.36
     r = simulate(p, square_command, 2.5, 1e-3)
     assert not np.any(r["contact.mode"] == FLIP)
     assert np.all(np.abs(r["contact.lip_angle"]) == pytest.approx(math.radians(25.0), rel=1e-12))
-    q = WiperParameters(theta_F_deg=18.5)  # tan(18.5 deg) = 0.335 < 0.36: flips at each reversal
+    q = WiperParameters(**{**FLIP_18, "theta_F_deg": 18.5})  # tan(18.5 deg) = 0.335 < 0.36: flips at each reversal
     assert np.sum(np.diff((simulate(q, square_command, 2.5, 1e-3)["contact.mode"] == FLIP).astype(int)) == 1) == 2
+    # the calibrated friction (mu_s = 0.325 < tan(18.5 deg)) cannot hold the tip: no flip at 18.5 deg
+    cal = WiperParameters(theta_F_deg=18.5, lip_model="flip", drive_model="servo")
+    assert not np.any(simulate(cal, square_command, 2.5, 1e-3)["contact.mode"] == FLIP)

@@ -5,7 +5,7 @@ import pickle
 import pytest
 
 from wiper_model.drive import (
-    DRIVE_CLASSES, REALISTIC_LINKAGE, DriveError, LinkageDrive, ParameterError, RampDrive, SCurveDrive,
+    DRIVE_CLASSES, RAMP_EDGE, REALISTIC_LINKAGE, DriveError, LinkageDrive, ParameterError, RampDrive, SCurveDrive,
     check_crank_rocker, make_drive,
 )
 
@@ -170,7 +170,9 @@ def test_ramp_reversal_is_linear_over_exactly_t_rev(T):
     for t, x, v, a in rows:
         x_ref = V0 * R_ramp(t, T) - 2 * V0 * R_ramp(t - 1.0, T)
         v_ref = V0 * min(max(t / T, 0), 1) - 2 * V0 * min(max((t - 1.0) / T, 0), 1)
-        a_ref = (V0 / T if 0 <= t < T else 0.0) + (-2 * V0 / T if 1.0 <= t < 1.0 + T else 0.0)
+        # the acceleration steps to 0 at the ramp's end; within RAMP_EDGE of t_rev before it counts as after
+        T_in = T * (1.0 - RAMP_EDGE)
+        a_ref = (V0 / T if 0 <= t < T_in else 0.0) + (-2 * V0 / T if 1.0 <= t and t - 1.0 < T_in else 0.0)
         worst = max(worst, abs(x - x_ref), abs(v - v_ref), abs(a - a_ref) * T)
     assert worst < 1e-12
     # the reversal: +V0 at t = 1, -V0 exactly t_rev later, constant acceleration -2 V0 / t_rev between
@@ -180,7 +182,8 @@ def test_ramp_reversal_is_linear_over_exactly_t_rev(T):
     d2.begin(1.0, -V0)
     assert d2.at(1.0)[1] == pytest.approx(V0, abs=1e-15)
     assert d2.at(1.0 + T * (1 + 1e-12))[1:] == pytest.approx((-V0, 0.0), abs=1e-15)
-    assert d2.at(1.0 + T * (1 - 1e-9))[2] == pytest.approx(-2 * V0 / T, rel=1e-14)
+    assert d2.at(1.0 + T * (1 - 1e-8))[2] == pytest.approx(-2 * V0 / T, rel=1e-14)
+    assert d2.at(1.0 + T * (1 - 0.5 * RAMP_EDGE))[2] == 0.0  # within round-off of the end: after it
     assert d2.at(1.0 + 0.999 * T)[2] == pytest.approx(-2 * V0 / T, rel=1e-14)
     assert d2.reversal_time() == T
 

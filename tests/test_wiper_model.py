@@ -121,8 +121,17 @@ def nominal_run():
     return simulate(WiperParameters(), square_command, 20.0, 1e-3)
 
 
-def test_nominal_run_flips_the_lip_once_per_reversal_and_does_not_jump(nominal_run):
-    r = nominal_run
+#: The lip's flip under the servo drive (the defaults of contact physics v2 before the calibration).
+FLIP_SERVO = {"drive_model": "servo", "lip_model": "flip"}
+
+
+@pytest.fixture(scope="module")
+def flip_run():
+    return simulate(WiperParameters(**FLIP_SERVO), square_command, 20.0, 1e-3)
+
+
+def test_flip_run_flips_the_lip_once_per_reversal_and_does_not_jump(flip_run):
+    r = flip_run
     for v in r.outputs.values():
         assert np.all(np.isfinite(v))
     mode = r["contact.mode"]
@@ -148,13 +157,29 @@ def test_nominal_run_flips_the_lip_once_per_reversal_and_does_not_jump(nominal_r
     assert np.all(r["contact.v_slip"][in_flip] == 0.0)
 
 
-def test_nominal_peaks_guard_the_documented_numbers(nominal_run):
+def test_nominal_run_keeps_the_lip_on_its_stop_and_slides_mid_stroke(nominal_run):
+    """The defaults (the calibration's closest fit): lip fixed, so no flip and no jump; mid-stroke the
+    lip tip slides with the command, and it sticks about twice per reversal."""
     r = nominal_run
-    # docs/model.md quotes these (v2 contact physics, servo drive; the paper's Table 2 says
-    # 4.3 / 1.5 m/s^2: the lip flip's landing on its stop dominates, see the docs)
-    assert r["blade.ax_peak"][-1] == pytest.approx(28.889, rel=1e-3)
-    assert r["blade.ay_peak"][-1] == pytest.approx(32.159, rel=1e-3)
+    mode = r["contact.mode"]
+    assert set(np.unique(mode).tolist()) == {STICK, SLIP}
+    assert np.all(r["contact.lip_angle"] == 0.0)
+    for k, i in enumerate(((np.arange(20) + 0.6) / 1e-3).astype(int)):
+        sign = 1 if k % 2 == 0 else -1
+        assert mode[i] == SLIP and np.sign(r["contact.v_slip"][i]) == sign
+    assert 19 <= r["contact.n_slip"][-1] <= 3 * 19
+
+
+def test_nominal_peaks_guard_the_documented_numbers(nominal_run, flip_run):
+    # docs/model.md and the README quote these: the defaults (the calibration's closest fit) against
+    # the paper's Table 2, 4.3 / 1.5 m/s^2; with the lip's flip under the servo drive its landing on
+    # the stop dominates
+    r = nominal_run
+    assert r["blade.ax_peak"][-1] == pytest.approx(4.6756, rel=1e-3)
+    assert r["blade.ay_peak"][-1] == pytest.approx(1.1737, rel=1e-3)
     assert r["blade.ax_peak"][-1] >= np.abs(r["blade.ax"]).max()
+    assert flip_run["blade.ax_peak"][-1] == pytest.approx(30.519, rel=1e-3)
+    assert flip_run["blade.ay_peak"][-1] == pytest.approx(31.294, rel=1e-3)
 
 
 def test_ideal_step_at_low_arm_force_lifts_the_blade():
@@ -198,9 +223,10 @@ def test_communication_step_does_not_change_results_at_same_substep(drive):
     assert fine["contact.n_slip"][-1] == coarse["contact.n_slip"][-1]
 
 
-@pytest.mark.parametrize("kw", [{}, {"drive_model": "ideal", "F0": 2.0}, {"stribeck_ratio": 1.1},
-                                {"drive_model": "ramp", "t_rev_s": 0.01}, {"lip_model": "fixed", "stribeck_ratio": 1.0}],
-                         ids=["servo", "ideal-jumps", "stribeck", "ramp", "fixed-lip-step"])
+@pytest.mark.parametrize("kw", [FLIP_SERVO, {"drive_model": "ideal", "F0": 2.0, "lip_model": "flip"},
+                                {"stribeck_ratio": 1.05}, {"drive_model": "ramp", "t_rev_s": 0.01, "lip_model": "flip"},
+                                {"stribeck_ratio": 1.0}, {}],
+                         ids=["servo-flip", "ideal-jumps-flip", "stribeck-step", "ramp-flip", "fixed-lip-step", "defaults"])
 def test_inlined_hot_loop_is_bit_identical_to_the_generic_substep(kw):
     """step() inlines _advance/forces/event_margins/powers; stepping substep by substep through the
     generic path (_substep_generic, which also handles switches) must give the same bits."""

@@ -22,6 +22,8 @@ import numba
 import numpy as np
 from numba import njit
 
+from .drive import RAMP_EDGE
+
 # -- coefficient row ---------------------------------------------------------------------------
 (M_X, M_Y, K_X, C_X, K_T, K_N, C_N, K_Y, C_Y, TAN_H, THETA_G, F_X0, F_Y0, MU_K, MU_0, MU_S, V_S,
  N_LO, N_HI, W_DRIVE, ZETA_DRIVE, SERVO, STRIBECK, M_L, C_T, L, FLIP_ON, SIN_F, COS_F, TAN_F,
@@ -291,13 +293,14 @@ def _drive_at(kind, dp, ds, t):
     a = 0.0
     n = int(ds[5])
     if kind == RAMP:
+        T_in = T * (1.0 - RAMP_EDGE)
         for j in range(n):
             ti = ds[6 + 2 * j]
             d = ds[7 + 2 * j]
             tau = t - ti
             if tau < 0.0:
                 continue
-            if tau < T:
+            if tau < T_in:
                 r = d * tau / T
                 a += d / T
                 v += r

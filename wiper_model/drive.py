@@ -189,6 +189,10 @@ def _sinc(x: float) -> float:
     return math.sin(px) / px
 
 
+#: Relative width of the band before a ramp's end that counts as after it (:meth:`RampDrive.at`).
+RAMP_EDGE = 1e-9
+
+
 class RampDrive(_ChangeFilter):
     """Constant acceleration through every command change: a moving average of width ``t_rev``.
 
@@ -202,6 +206,10 @@ class RampDrive(_ChangeFilter):
 
     def at(self, t: float):
         T = self.t_rev
+        # the acceleration steps to 0 at the ramp's end: a time within round-off of it (RAMP_EDGE
+        # of t_rev) counts as after it, so a host that delivers the command one step late, or
+        # forms t another way, reads the same drive.a there
+        T_in = T * (1.0 - RAMP_EDGE)
         x = self._x_ref + self._v_f * (t - self._t_ref)
         v = self._v_f
         a = 0.0
@@ -209,7 +217,7 @@ class RampDrive(_ChangeFilter):
             tau = t - ti
             if tau < 0.0:
                 continue
-            if tau < T:
+            if tau < T_in:
                 r = d * tau / T
                 a += d / T
                 v += r
