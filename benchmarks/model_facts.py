@@ -11,10 +11,16 @@ import numpy as np
 
 from wiper_model import WiperParameters, modal_analysis, simulate, square_command
 
+#: The v2 choices before the calibration (servo drive, lip flip, chosen friction and damping): the
+#: servo scan and the lip-flip figure of docs/model.md are run with them, the rest with the defaults.
+V2_CHOICES = {"drive_model": "servo", "lip_model": "flip", "mu_s": 0.36, "stribeck_ratio": 1.2, "v_s": 0.02,
+              "zeta_x": 0.03, "zeta_n": 0.03, "zeta_lip": 0.2}
+
 
 def flip_runs(angles=(9.0, 18.5), t_end=1.6):
-    """Nominal servo runs (0.1 ms outputs) at two contact angles, flip model and fixed lip."""
-    return {(lip, a): simulate(WiperParameters(theta_F_deg=a, lip_model=lip), square_command, t_end, 1e-4)
+    """Servo runs with the v2 choices (0.1 ms outputs) at two contact angles, flip model and fixed lip."""
+    return {(lip, a): simulate(WiperParameters(**{**V2_CHOICES, "theta_F_deg": a, "lip_model": lip}),
+                               square_command, t_end, 1e-4)
             for lip in ("flip", "fixed") for a in angles}
 
 
@@ -64,6 +70,13 @@ def main(argv=None) -> int:
         print(f"{label:12s} undamped {m.f_undamped_hz[0]:.2f} / {m.f_undamped_hz[1]:.2f} Hz, "
               f"damped {m.f_damped_hz[0]:.2f} / {m.f_damped_hz[1]:.2f} Hz, flutter {m.flutter}")
 
+    r = simulate(p, square_command, 3.0, 1e-3)
+    print(f"defaults ({p.drive_model} drive, t_rev {p.t_rev_s:g} s, lip {p.lip_model}), 3 s at 1 ms outputs: "
+          f"peak |ax| {r['blade.ax_peak'][-1]:.2f}, |ay| {r['blade.ay_peak'][-1]:.2f} m/s^2, "
+          f"{r['contact.n_slip'][-1]} stick->slip, {r['contact.n_jump'][-1]} jumps; peak |base acceleration| "
+          f"{np.abs(r['drive.a']).max():.3f} m/s^2")
+    p = WiperParameters(**V2_CHOICES)
+    print("the v2 choices before the calibration (servo, lip flip):")
     r = simulate(p, square_command, 2.0, 1e-4)
     t, v = r.time, r["drive.v"]
     m = (t > 1.0) & (t < 2.0)

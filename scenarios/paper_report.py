@@ -675,13 +675,22 @@ def _first_paragraph(runs, claims, cf) -> str:
     counts = {g: sum(1 for r in claims if r["reproduced"] == g) for g in GRADES}
     para = [f"**What this study does not reproduce, with the current defaults** ({_drive_text(p)}, "
             f"blade.lip_model = {p.lip_model}, contact.stribeck_ratio = {p.stribeck_ratio:g}; {b.spec.t_end:g} s runs):"]
-    shaping_ok = all(r["reproduced"] in ("yes", "partly") for r in noise_rows + vib_rows)
-    if not shaping_ok:
-        para.append(
-            f"**the shaping benefit.** ZV changes the peak acceleration by {_pf(pk['x'][1])} / {_pf(pk['y'][1])} (x / y; "
-            f"the paper: {noise_rows[0]['paper'].split('(')[-1].rstrip(')')} / {noise_rows[1]['paper'].split('(')[-1].rstrip(')')}) "
-            f"and the spectral peak by {_pf(sp['x'])} / {_pf(sp['y'])} (the paper: "
-            f"{vib_rows[0]['paper'].split('(')[-1].rstrip(')')} / {vib_rows[1]['paper'].split('(')[-1].rstrip(')')}).")
+    def paper_pct(rows):
+        return " / ".join(r["paper"].split("(")[-1].rstrip(")") for r in rows)
+
+    peaks_ok = all(r["reproduced"] in ("yes", "partly") for r in noise_rows)
+    spectra_ok = all(r["reproduced"] in ("yes", "partly") for r in vib_rows)
+    peaks = (f"the peak acceleration by {_pf(pk['x'][1])} / {_pf(pk['y'][1])} (x / y; the paper: "
+             f"{paper_pct(noise_rows)})")
+    spectra = f"the spectral peak by {_pf(sp['x'])} / {_pf(sp['y'])} (the paper: {paper_pct(vib_rows)})"
+    if not peaks_ok and not spectra_ok:
+        para.append(f"**the shaping benefit.** ZV changes {peaks} and {spectra}.")
+    elif not peaks_ok:
+        para.append(f"**the shaping benefit on the peaks.** ZV changes {peaks}; its change of {spectra} is "
+                    "reproduced.")
+    elif not spectra_ok:
+        para.append(f"**the shaping benefit on the spectral peak.** ZV changes {spectra}; its change of {peaks} "
+                    "is reproduced.")
     if not all(r["reproduced"] == "yes" for r in mag_rows):
         para.append(
             f"**The magnitudes.** The baseline peaks at {pk['x'][0]:.3g} / {pk['y'][0]:.3g} m/s^2, "

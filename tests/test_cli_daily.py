@@ -387,8 +387,8 @@ def test_compare_states_the_span_compared(tmp_path, capsys):
 def test_set_contact_mu_alone_says_to_set_mu_s_too(capsys, no_simulation):
     rc, _, err = run(["run", "baseline", "--in-process", "--set", "contact.mu=0.5"], capsys)
     assert rc == 2
-    assert "contact.mu_s = 0.325 is not allowed: must be >= mu_0 = contact.mu * contact.stribeck_ratio = 0.5416666666666667" in err
-    assert "contact.mu_s = 1.0833 x contact.mu" in err
+    assert "contact.mu_s = 0.329 is not allowed: must be >= mu_0 = contact.mu * contact.stribeck_ratio = 0.5483333333333333" in err
+    assert "contact.mu_s = 1.0967 x contact.mu" in err
     assert "add --set contact.mu_s=VALUE" in err and "mu_k" not in err
     rc, _, err = run(["run", "baseline", "--in-process", "--set", "contact.mu=0.5", "--set", "contact.mu_s=0.6",
                       "--set", "time.t_end=0.05", "--out", "/dev/null/x"], capsys)

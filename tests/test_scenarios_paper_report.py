@@ -132,8 +132,13 @@ def test_the_report_says_first_what_is_not_reproduced_and_names_no_machine_path(
     first = report.split("\n\n")[1]
     assert first.startswith("**What this study does not reproduce, with the current defaults**")
     by = {r["claim"]: r for r in summary["claims"]}
-    if by["Noise (peak acceleration), x, with shaping (ZV)"]["reproduced"] == "no":
-        assert "**the shaping benefit.**" in first and "-14.0 %" in first
+    peaks_no = by["Noise (peak acceleration), x, with shaping (ZV)"]["reproduced"] == "no"
+    spectra_no = by["Vibration (spectral peak), x, with shaping (ZV)"]["reproduced"] == "no"
+    if peaks_no:
+        assert "-14.0 %" in first
+        assert ("**the shaping benefit.**" if spectra_no else "**the shaping benefit on the peaks.**") in first
+        if not spectra_no:
+            assert "is reproduced" in first
     assert "Of the %d claims" % len(summary["claims"]) in first
     # the claims table is the first table
     assert report.index("| claim | source | paper | ours | reproduced | why |") < report.index("| quantity | dir |")
@@ -244,11 +249,11 @@ def test_the_defaults_are_the_calibrated_fit_and_the_report_says_so():
 
 def test_the_contact_angle_row_shows_the_angle_through_the_flip(study):
     """With the lip fixed the angle acts only through the preloads: the row cites the flip runs at the
-    paper's ends, and the calibrated mu_s = 0.325 < tan(18.5 deg) lets the lip flip at 9.4 deg only."""
+    paper's ends, and the calibrated mu_s = 0.329 < tan(18.5 deg) = 0.335 lets the lip flip at 9.4 deg only."""
     _, summary = study
     row = next(r for r in summary["claims"] if r["claim"].startswith("contact.angle"))
     assert row["causal"] and set(row["evidence"]) == {"cf_lip_flip", "cf_angle_9.4_lip_flip", "cf_angle_18.5_lip_flip"}
     flips = {a: int(re.search(rf"{a} deg: noise [^,]+, (\d+) flips? \(`cf_angle_", row["why"]).group(1))
              for a in ("9.4", "18.5")}
     assert flips["9.4"] >= 2 and flips["18.5"] == 0, row["why"]   # one per reversal of the short run
-    assert "angles below 18.0 deg" in row["why"]
+    assert "angles below 18.2 deg" in row["why"]

@@ -130,7 +130,7 @@ def test_the_frequency_error_moves_the_plant_not_the_shaper():
 
 # -- the study ---------------------------------------------------------------------------------------
 def test_a_small_study_writes_its_files_and_records_refused_samples(tmp_path, capsys):
-    # mu_s drawn on its own: some sets have mu_s < mu_0 = stribeck_ratio mu (1.0833 mu), which the model refuses
+    # mu_s drawn on its own: some sets have mu_s < mu_0 = stribeck_ratio mu (1.0967 mu), which the model refuses
     p = write(tmp_path, SMALL + """
 [distributions]
 "arm.F0" = { dist = "uniform", lo = 2.0, hi = 9.0 }
@@ -149,7 +149,7 @@ def test_a_small_study_writes_its_files_and_records_refused_samples(tmp_path, ca
     assert all("parameters refused: mu_s (contact.mu_s)" in r["message"] for r in failed)
     assert all(r["residual_x_m"] == "" for r in failed)
     for r in ok:
-        assert float(r["contact.mu_s"]) >= 0.325 / 0.30 * float(r["contact.mu"]) * (1 - 1e-12)
+        assert float(r["contact.mu_s"]) >= 0.329 / 0.30 * float(r["contact.mu"]) * (1 - 1e-12)
         assert r["shaper"] != "none" or float(r["residual_ratio_x"]) == 1.0
     n_failed = len({r["sample"] for r in failed})
     assert f"{n_failed} sample(s) failed" in err

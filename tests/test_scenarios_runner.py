@@ -11,7 +11,7 @@ def short(name, *extra, t_end=1.0):
 
 
 def test_bad_parameters_and_shaper_are_refused_before_running():
-    with pytest.raises(schema.ScenarioError, match=r"baseline.toml: \[parameters\] mu_s .* must be >= mu_0 .* set contact.mu_s >= 0.541667 too"):
+    with pytest.raises(schema.ScenarioError, match=r"baseline.toml: \[parameters\] mu_s .* must be >= mu_0 .* set contact.mu_s >= 0.548333 too"):
         runner.resolve(short("baseline", "contact.mu=0.5"))
     with pytest.raises(schema.ScenarioError, match=r"\[shaper\] zeta = 0.7 is not allowed"):
         runner.resolve(short("shaped_ei", "shaper.tuning='fixed'", "shaper.zeta=0.7"))
@@ -61,7 +61,7 @@ def test_study_resolves_every_value_and_method_with_linked_parameters():
     assert len(specs) == 2 * len(sc.sweep["values"])
     s = specs[-1]
     p = dict(s.parameters)
-    assert p["contact.mu"] == 0.56 and p["contact.mu_s"] == pytest.approx(0.325 / 0.30 * 0.56)
+    assert p["contact.mu"] == 0.56 and p["contact.mu_s"] == pytest.approx(0.329 / 0.30 * 0.56)
     assert dict(s.label) == {"contact.mu": 0.56, "method": "zv"}
     assert specs[0].shaper.method == "none" and specs[1].shaper.method == "zv"
 

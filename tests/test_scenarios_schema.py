@@ -19,7 +19,7 @@ def test_every_builtin_scenario_loads():
         sc = S.load_scenario(name)
         assert sc.name == name
         assert sc.n_steps == round(sc.time["t_end"] / sc.time["dt"])
-    assert S.load_scenario("friction").sweep["linked"] == {"contact.mu_s": 0.325 / 0.30}
+    assert S.load_scenario("friction").sweep["linked"] == {"contact.mu_s": 0.329 / 0.30}
     assert S.load_scenario("arm_force").sweep["values"][0] == 1.3
 
 

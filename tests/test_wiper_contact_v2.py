@@ -17,8 +17,8 @@ CASES = {
     "high-friction": {"drive_model": "servo", "mu_k": 0.56, "mu_s": 0.672, "lip_model": "flip"},
     "defaults": {},
 }
-#: The flip study's friction: the flip needs tan(theta_F) < mu_s, and the calibrated mu_s = 0.325
-#: allows it only below 18.0 deg, so the paper's 18.5 deg needs the v2 choice mu_s = 0.36.
+#: The flip study's friction: the flip needs tan(theta_F) < mu_s, and the calibrated mu_s = 0.329
+#: allows it only below 18.2 deg, so the paper's 18.5 deg needs the v2 choice mu_s = 0.36.
 FLIP_18 = {"lip_model": "flip", "drive_model": "servo", "mu_s": 0.36, "stribeck_ratio": 1.2, "v_s": 0.02}
 
 
@@ -152,6 +152,6 @@ def test_a_lip_leaning_beyond_the_friction_angle_does_not_flip():
     assert np.all(np.abs(r["contact.lip_angle"]) == pytest.approx(math.radians(25.0), rel=1e-12))
     q = WiperParameters(**{**FLIP_18, "theta_F_deg": 18.5})  # tan(18.5 deg) = 0.335 < 0.36: flips at each reversal
     assert np.sum(np.diff((simulate(q, square_command, 2.5, 1e-3)["contact.mode"] == FLIP).astype(int)) == 1) == 2
-    # the calibrated friction (mu_s = 0.325 < tan(18.5 deg)) cannot hold the tip: no flip at 18.5 deg
+    # the calibrated friction (mu_s = 0.329 < tan(18.5 deg) = 0.335) cannot hold the tip: no flip at 18.5 deg
     cal = WiperParameters(theta_F_deg=18.5, lip_model="flip", drive_model="servo")
     assert not np.any(simulate(cal, square_command, 2.5, 1e-3)["contact.mode"] == FLIP)

@@ -41,7 +41,7 @@ def test_range_errors_name_parameter_value_and_range(field, value, pattern):
 
 def test_cross_parameter_rules():
     with pytest.raises(ParameterError, match=r"mu_s \(contact.mu_s\) = 0.25 is not allowed: must be >= mu_0 .*"
-                                             r"with contact.mu = 0.3 set contact.mu_s >= 0.325 too"):
+                                             r"with contact.mu = 0.3 set contact.mu_s >= 0.329 too"):
         WiperParameters(mu_k=0.3, mu_s=0.25)
     with pytest.raises(ParameterError, match=r"mu_s .* must be >= mu_0 = mu_k \* stribeck_ratio = 0.6"):
         WiperParameters(mu_k=0.3, mu_s=0.5, stribeck_ratio=2.0)

@@ -175,11 +175,11 @@ def test_nominal_peaks_guard_the_documented_numbers(nominal_run, flip_run):
     # the paper's Table 2, 4.3 / 1.5 m/s^2; with the lip's flip under the servo drive its landing on
     # the stop dominates
     r = nominal_run
-    assert r["blade.ax_peak"][-1] == pytest.approx(4.6756, rel=1e-3)
-    assert r["blade.ay_peak"][-1] == pytest.approx(1.1737, rel=1e-3)
+    assert r["blade.ax_peak"][-1] == pytest.approx(4.7452, rel=1e-3)
+    assert r["blade.ay_peak"][-1] == pytest.approx(1.3199, rel=1e-3)
     assert r["blade.ax_peak"][-1] >= np.abs(r["blade.ax"]).max()
-    assert flip_run["blade.ax_peak"][-1] == pytest.approx(30.519, rel=1e-3)
-    assert flip_run["blade.ay_peak"][-1] == pytest.approx(31.294, rel=1e-3)
+    assert flip_run["blade.ax_peak"][-1] == pytest.approx(30.138, rel=1e-3)
+    assert flip_run["blade.ay_peak"][-1] == pytest.approx(30.624, rel=1e-3)
 
 
 def test_ideal_step_at_low_arm_force_lifts_the_blade():

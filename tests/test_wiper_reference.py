@@ -10,11 +10,19 @@ from wiper_model import WiperParameters, simulate, simulate_reference, square_co
 @pytest.mark.parametrize(
     "params, t_end",
     [
-        (WiperParameters(), 1.3),  # start and one reversal with its lip flip: servo drive
-        (WiperParameters(drive_model="ideal"), 0.3),  # abrupt start: flips, lift-offs, stick-slip
-        (WiperParameters(drive_model="ideal", F0=2.0), 0.3),  # low arm force: repeated lift-off
+        # start and one reversal with its lip flip: servo drive
+        (WiperParameters(drive_model="servo", lip_model="flip"), 1.3),
+        # abrupt start: flips, lift-offs, stick-slip. With the calibrated contact damping (zeta_n 0.0122)
+        # the trajectory is sensitive: blade.y RMS against the reference is 6.1 % / 2.3 % / 0.86 % / 0.19 %
+        # of its range at substeps 1e-4 / 5e-5 / 2.5e-5 / 1e-5 s (it converges; the reference agrees with a
+        # 100x tighter one to 8.7e-7), so this case runs at 2.5e-5 s
+        (WiperParameters(drive_model="ideal", lip_model="flip", max_substep_s=2.5e-5), 0.3),
+        # low arm force: repeated lift-off
+        (WiperParameters(drive_model="ideal", F0=2.0, lip_model="flip"), 0.3),
+        # the defaults (ramp drive, lip fixed): start and one reversal
+        (WiperParameters(), 1.3),
     ],
-    ids=["servo-nominal", "ideal-step", "ideal-liftoff"],
+    ids=["servo-flip", "ideal-step-flip", "ideal-liftoff-flip", "defaults"],
 )
 def test_stepper_matches_reference(params, t_end):
     dt = 1e-4  # same output grid for both, so peaks are compared on the same samples
