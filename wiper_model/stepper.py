@@ -26,12 +26,14 @@ peak-hold values, and records nothing.
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
+from ._specialise import specialise
 from .drive import drive_for
 from .model import (
-    FLIGHT, FLIP, SLIP, STICK, coeffs, diagnostics, drive_jerk, equilibrium, event_margins, forces,
+    FLIGHT, FLIP, MODE_NAMES, SLIP, STICK, coeffs, diagnostics, drive_jerk, equilibrium, event_margins, forces,
     lean_offset, lip_angle, powers, stored_energy, switch_mode,
 )
 
@@ -42,6 +44,7 @@ EVENT_TOL_S = 1e-10
 #: More switches than this inside one substep is an accumulation the model does not resolve:
 #: the step is refused (StepError) rather than finished in a wrong mode.
 MAX_EVENTS_PER_SUBSTEP = 64
+_INF = math.inf
 
 
 class StepError(ValueError):
@@ -161,6 +164,187 @@ def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which):
     return hi
 
 
+def _check_step(dt, v_cmd):
+    """Raise :class:`StepError` unless ``dt`` is a finite number > 0 and ``v_cmd`` a finite number."""
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+        raise StepError(f"dt = {dt!r} is not allowed: must be a finite number > 0 s")
+    if not (isinstance(v_cmd, (int, float)) and math.isfinite(v_cmd)):
+        raise StepError(f"v_cmd = {v_cmd!r} is not allowed: must be a finite number (m/s)")
+
+
+# The hot loop.  ``segment`` runs substeps ``i .. n-1`` of one step (size ``h``, starting at ``t0``)
+# in one mode and returns at the step's end or before the first substep whose end would fire a
+# margin of the mode (the caller takes that substep on the generic path).  It is _advance, forces,
+# event_margins and powers inlined on plain floats, with the same arithmetic in the same order
+# (tests/test_wiper_model.py checks it is bit-identical to the generic path; the numba kernel
+# wiper_model/_engine_kernel.py ports it line by line).  This is a template: _segment_maker folds
+# the flags (one MODE_* true; the drive: DRIVE_TABLE, DRIVE_SERVO or neither for the ideal drive;
+# STRIBECK, LIP_FLIP) out of it with wiper_model._specialise, so a substep runs no mode, drive or
+# option test.  ``make`` binds one stepper's coefficients (``_segments``).
+_SEGMENT_TEMPLATE = '''
+def make(k, drv_at):
+    (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
+     tan_f, mu_k, dmu, ivs, l_lip, sin_f, cos_f, w2, zw2) = k
+    exp, sqrt = math_exp, math_sqrt
+
+    def segment(st, i, n, h, t0, v_cmd, s_, sg, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0):
+        h2 = 0.5 * h * h
+        hh = 0.5 * h
+        x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
+        off = sg * l_lip * sin_f if LIP_FLIP else 0.0
+        if DRIVE_SERVO:
+            wv = w2 * (v_cmd - vB)  # the jerk's velocity term at the substep's start
+        while i < n:
+            x1 = x + h * vx + h2 * ax
+            y1 = y + h * vy + h2 * ay
+            if DRIVE_TABLE:
+                xB1, vB1, aB1 = drv_at(t0 + i * h + h)
+            elif DRIVE_SERVO:
+                j0 = wv - zw2 * aB
+                xB1 = xB + h * vB + h2 * aB
+                vB1 = vB + h * aB + h2 * j0
+                wv = w2 * (v_cmd - vB1)
+                aB1 = aB + hh * (j0 + (wv - zw2 * (aB + h * j0)))
+            else:
+                xB1 = xB + h * v_cmd
+                vB1 = v_cmd
+                aB1 = 0.0
+            vxp = vx + h * ax
+            vyp = vy + h * ay
+            if MODE_STICK or MODE_FLIP:
+                xE1 = xE
+                vEp = 0.0
+            else:
+                xE1 = xE + h * vE + h2 * aE
+                vEp = vE + h * aE
+            u = y1 - tg * x1
+            du = vyp - tg * vxp
+            if MODE_FLIP:
+                sphi = (x1 - xE1) / l_lip
+                cphi = sqrt(max(0.0, 1.0 - sphi * sphi))
+                tphi = sphi / cphi
+                dflip = -u + l_lip * (cphi - cos_f)
+                Ns = k_n * dflip
+                Nr = Ns + c_n * (-du - tphi * vxp)
+                N1 = 0.0 if dflip <= 0.0 or Nr < 0.0 else Nr
+            else:
+                Ns = k_n * -u
+                Nr = Ns - c_n * du
+                N1 = 0.0 if MODE_FLIGHT or u >= 0.0 or Nr < 0.0 else Nr
+            Nc1 = Nr if Nr < Ns else Ns
+            Fs = k_x * (x1 + u * th - xB1)  # the arm spring's part of Fa (also at the substep's end)
+            Fa = Fs + c_x * (vxp + du * th - vB1)
+            if MODE_FLIP:
+                P1 = -N1 * tphi
+            else:
+                P1 = k_t * (x1 - off - xE1) + c_t * (vxp - vEp)
+            if MODE_STICK or MODE_FLIP:
+                aE1 = 0.0
+            elif MODE_SLIP:
+                if STRIBECK:
+                    r = vEp * ivs
+                    aE1 = (P1 - s_ * (mu_k + dmu * exp(-r * r)) * N1) / m_l
+                else:
+                    aE1 = (P1 - s_ * mu_k * N1) / m_l
+            else:
+                aE1 = P1 / m_l
+            Fth = Fa * th
+            kyu = k_y * u
+            ax1 = (-Fa - F_x0 - P1 + tg * (Fth + kyu - N1)) / m_x
+            ay1 = (-Fth - kyu - c_y * vyp - F_y0 + N1) / m_y
+            vx1 = vx + hh * (ax + ax1)
+            if MODE_STICK or MODE_FLIP:
+                vE1 = 0.0
+            else:
+                vE1 = vE + hh * (aE + aE1)
+            # the mode's margins at the substep's end (model.event_margins)
+            if MODE_STICK:
+                if not (Nc1 - N_lo > 0.0 and mu_s * N1 - abs(P1) > 0.0
+                        and (not LIP_FLIP or sg * P1 + N1 * tan_f > 0.0)):
+                    break
+            elif MODE_SLIP:
+                if not (Nc1 - N_lo > 0.0 and s_ * vE1 > 0.0):
+                    break
+            elif MODE_FLIP:
+                rr = sg * (x1 - xE1) / l_lip
+                if not (Nc1 - N_lo > 0.0 and rr + sin_f > 0.0 and sin_f - rr > 0.0):
+                    break
+            elif not N_hi - Nc1 > 0.0:
+                break
+            vy1 = vy + hh * (ay + ay1)
+            # input and dissipated power at the substep's end (model.powers)
+            dyv = vy1 - tg * vx1
+            de = vx1 + dyv * th - vB1
+            pin1 = -(Fs + c_x * de) * vB1 - F_x0 * vx1 - F_y0 * vy1
+            pd1 = c_x * de * de + c_y * vy1 * vy1
+            if MODE_FLIP:
+                if dflip > 0.0:
+                    pd1 += (N1 - k_n * dflip) * (-dyv - tphi * vx1)
+            else:
+                if not MODE_FLIGHT and u < 0.0:
+                    pd1 -= (N1 + k_n * u) * dyv
+                dv = vx1 - vE1
+                pd1 += c_t * dv * dv
+            if MODE_SLIP:
+                if STRIBECK:
+                    r = vE1 * ivs
+                    pd1 += (mu_k + dmu * exp(-r * r)) * N1 * s_ * vE1
+                else:
+                    pd1 += mu_k * N1 * s_ * vE1
+            e_in += hh * (pin0 + pin1)
+            e_diss += hh * (pd0 + pd1)
+            pin0 = pin1
+            pd0 = pd1
+            x = x1
+            vx = vx1
+            y = y1
+            vy = vy1
+            xE = xE1
+            vE = vE1
+            xB = xB1
+            vB = vB1
+            aB = aB1
+            ax = ax1
+            ay = ay1
+            aE = aE1
+            N = N1
+            P = P1
+            Nc = Nc1
+            if ax1 > axp or -ax1 > axp:
+                axp = abs(ax1)
+            if ay1 > ayp or -ay1 > ayp:
+                ayp = abs(ay1)
+            i += 1
+        return i, (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0
+
+    return segment
+'''
+
+_MODES = (STICK, SLIP, FLIGHT, FLIP)
+
+
+@functools.lru_cache(maxsize=None)
+def _segment_maker(mode: int, drive: str, stribeck: bool, lip_flip: bool):
+    """``make(k, drv_at)`` of the hot loop folded for ``mode``, ``drive`` ("table", "servo" or
+    "ideal"), the Stribeck curve and the lip flip model (compiled once per process)."""
+    flags = {"MODE_STICK": mode == STICK, "MODE_SLIP": mode == SLIP, "MODE_FLIGHT": mode == FLIGHT,
+             "MODE_FLIP": mode == FLIP, "DRIVE_TABLE": drive == "table", "DRIVE_SERVO": drive == "servo",
+             "STRIBECK": stribeck, "LIP_FLIP": lip_flip}
+    name = f"<wiper_model.stepper hot loop: {MODE_NAMES[mode]}, {drive} drive, stribeck={stribeck}, flip={lip_flip}>"
+    return specialise(_SEGMENT_TEMPLATE, flags, name, {"math_exp": math.exp, "math_sqrt": math.sqrt})["make"]
+
+
+def _segments(c, drv) -> tuple:
+    """The hot loop of each mode (indexed by mode) bound to coefficients ``c`` and drive ``drv``."""
+    drive = "table" if drv is not None else "servo" if c.servo else "ideal"
+    w = c.w_drive
+    k = (c.m_x, c.m_y, c.k_x, c.c_x, c.k_t, c.k_n, c.c_n, c.k_y, c.c_y, c.tan_h, c.theta_g, c.F_x0, c.F_y0,
+         c.mu_s, c.N_lo, c.N_hi, c.m_l, c.c_t, c.tan_f, c.mu_k, c.mu_0 - c.mu_k, c.inv_v_s, c.l, c.sin_f,
+         c.cos_f, w * w, 2.0 * c.zeta_drive * w)
+    drv_at = drv.at if drv is not None else None
+    return tuple(_segment_maker(m, drive, c.stribeck, c.flip)(k, drv_at) for m in _MODES)
+
+
 class WiperStepper:
     """Advance the wiper model by arbitrary steps with internal substeps.
 
@@ -177,6 +361,8 @@ class WiperStepper:
         self._c = coeffs(params)
         self._hmax = params.substep_s
         self._drive = drive_for(params)
+        self._segments = _segments(self._c, self._drive)
+        self._dt = self._n = None  # the last step's dt and its number of substeps
         self.reset()
 
     # -- state ------------------------------------------------------------------------
@@ -249,165 +435,52 @@ class WiperStepper:
 
     def step(self, t: float, dt: float, v_cmd: float) -> None:
         """Advance from time ``t`` by ``dt`` (s) with the drive command ``v_cmd`` (m/s) held."""
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
-            raise StepError(f"dt = {dt!r} is not allowed: must be a finite number > 0 s")
-        if not (isinstance(v_cmd, (int, float)) and math.isfinite(v_cmd)):
-            raise StepError(f"v_cmd = {v_cmd!r} is not allowed: must be a finite number (m/s)")
-        c = self._c
-        drv = self._drive
-        n = max(1, math.ceil(dt / self._hmax - 1e-9))
+        if not (type(dt) is float and 0.0 < dt < _INF and type(v_cmd) is float and -_INF < v_cmd < _INF):
+            _check_step(dt, v_cmd)  # the plain-float case above is the common one; this raises or passes
+        if dt != self._dt:
+            self._dt, self._n = dt, max(1, math.ceil(dt / self._hmax - 1e-9))
+        n = self._n
         h = dt / n
+        drv = self._drive
         st = self._st
+        N, P, Nc = self.N, self.P, self.Nc
         if drv is not None:
             drv.begin(t, v_cmd)
-        elif not c.servo and st[7] != v_cmd:
+        elif not self._c.servo and st[7] != v_cmd:
             # ideal drive: the base velocity jumps with the command; refresh the accelerations.
             x, vx, y, vy, xE, vE, xB, _, aB, _, _, _ = st
-            ax, ay, aE, self.N, self.P, self.Nc = forces(c, self.mode, self.s, self.sg, x, vx, y, vy,
-                                                          xE, vE, xB, v_cmd)
+            ax, ay, aE, N, P, Nc = forces(self._c, self.mode, self.s, self.sg, x, vx, y, vy, xE, vE, xB, v_cmd)
             st = (x, vx, y, vy, xE, vE, xB, v_cmd, 0.0, ax, ay, aE)
+        pw = self._pw
+        if pw is None or st is not self._st:  # the powers at the step's start (kept from the last step)
+            pw = _powers(self._c, (self.mode, self.s, self.sg), st, N, P)
+        pin0, pd0 = pw
         axp, ayp = self.ax_peak, self.ay_peak
         e_in, e_diss = self.e_in, self.e_diss
-        # Hot loop: _advance, forces, powers and event_margins inlined on plain floats (same
-        # arithmetic, same order: tests check it is bit-identical to the generic path); a
-        # substep with a switch takes the generic path.
-        m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0 = c[:13]
-        mu_s, N_lo, N_hi, servo = c.mu_s, c.N_lo, c.N_hi, c.servo
-        m_l, c_t, flip, tan_f = c.m_l, c.c_t, c.flip, c.tan_f
-        mu_k, dmu, ivs, stribeck = c.mu_k, c.mu_0 - c.mu_k, c.inv_v_s, c.stribeck
-        l_lip, sin_f, cos_f = c.l, c.sin_f, c.cos_f
-        exp, sqrt = math.exp, math.sqrt
-        w = c.w_drive
-        w2, zw2 = w * w, 2.0 * c.zeta_drive * w
-        h2 = 0.5 * h * h
-        hh = 0.5 * h
-        x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
-        N, P, Nc = self.N, self.P, self.Nc
-        if self._pw is None or st is not self._st:  # the powers at the step's start (kept from the last step)
-            self._pw = _powers(c, (self.mode, self.s, self.sg), st, N, P)
-        pin0, pd0 = self._pw
+        segments = self._segments
         i = 0
-        while i < n:
-            mode, s_, sg = self.mode, self.s, self.sg
-            off = sg * c.l * c.sin_f if flip else 0.0
-            # the mode's flags as locals (a module constant is a global look-up each time)
-            is_stick, is_slip, is_flight, is_flip = mode == STICK, mode == SLIP, mode == FLIGHT, mode == FLIP
-            held = is_stick or is_flip
-            while i < n:
-                x1 = x + h * vx + h2 * ax
-                y1 = y + h * vy + h2 * ay
-                if drv is not None:
-                    xB1, vB1, aB1 = drv.at(t + i * h + h)
-                elif servo:
-                    j0 = w2 * (v_cmd - vB) - zw2 * aB
-                    xB1 = xB + h * vB + h2 * aB
-                    vB1 = vB + h * aB + h2 * j0
-                    aB1 = aB + hh * (j0 + (w2 * (v_cmd - vB1) - zw2 * (aB + h * j0)))
-                else:
-                    xB1 = xB + h * v_cmd
-                    vB1 = v_cmd
-                    aB1 = 0.0
-                vxp = vx + h * ax
-                vyp = vy + h * ay
-                if held:
-                    xE1, vEp = xE, 0.0
-                else:
-                    xE1, vEp = xE + h * vE + h2 * aE, vE + h * aE
-                u = y1 - tg * x1
-                du = vyp - tg * vxp
-                if is_flip:
-                    sphi = (x1 - xE1) / l_lip
-                    cphi = sqrt(max(0.0, 1.0 - sphi * sphi))
-                    tphi = sphi / cphi
-                    dflip = -u + l_lip * (cphi - cos_f)
-                    Ns = k_n * dflip
-                    Nr = Ns + c_n * (-du - tphi * vxp)
-                    N1 = 0.0 if dflip <= 0.0 or Nr < 0.0 else Nr
-                else:
-                    Ns = k_n * -u
-                    Nr = Ns + c_n * -du
-                    N1 = 0.0 if is_flight or u >= 0.0 or Nr < 0.0 else Nr
-                Nc1 = Nr if Nr < Ns else Ns
-                de = vxp + du * th - vB1
-                Fa = k_x * (x1 + u * th - xB1) + c_x * de
-                if is_flip:
-                    P1 = -N1 * tphi
-                else:
-                    P1 = k_t * (x1 - off - xE1) + c_t * (vxp - vEp)
-                if held:
-                    aE1 = 0.0
-                elif is_slip:
-                    if stribeck:
-                        r = vEp * ivs
-                        aE1 = (P1 - s_ * (mu_k + dmu * exp(-r * r)) * N1) / m_l
-                    else:
-                        aE1 = (P1 - s_ * mu_k * N1) / m_l
-                else:
-                    aE1 = P1 / m_l
-                fy = -Fa * th - k_y * u - c_y * vyp - F_y0 + N1
-                ax1 = (-Fa - F_x0 - P1 + tg * (th * Fa + k_y * u - N1)) / m_x
-                ay1 = fy / m_y
-                vx1 = vx + hh * (ax + ax1)
-                vE1 = 0.0 if held else vE + hh * (aE + aE1)
-                if is_stick:
-                    ok = Nc1 - N_lo > 0.0 and mu_s * N1 - abs(P1) > 0.0 and (not flip or sg * P1 + N1 * tan_f > 0.0)
-                elif is_slip:
-                    ok = Nc1 - N_lo > 0.0 and s_ * vE1 > 0.0
-                elif is_flip:
-                    rr = sg * (x1 - xE1) / l_lip
-                    ok = Nc1 - N_lo > 0.0 and rr + sin_f > 0.0 and sin_f - rr > 0.0
-                else:
-                    ok = N_hi - Nc1 > 0.0
-                if not ok:
-                    break
-                vy1 = vy + hh * (ay + ay1)
-                # input and dissipated power at the substep's end (model.powers, inlined)
-                de = vx1 + (vy1 - tg * vx1) * th - vB1
-                Fa = k_x * (x1 + u * th - xB1) + c_x * de
-                pin1 = -Fa * vB1 - F_x0 * vx1 - F_y0 * vy1
-                pd1 = c_x * de * de + c_y * vy1 * vy1
-                if is_flip:
-                    if dflip > 0.0:
-                        pd1 += (N1 - k_n * dflip) * (-(vy1 - tg * vx1) - tphi * vx1)
-                else:
-                    if not is_flight and u < 0.0:
-                        pd1 += (N1 + k_n * u) * (tg * vx1 - vy1)
-                    dv = vx1 - vE1
-                    pd1 += c_t * dv * dv
-                if is_slip:
-                    if stribeck:
-                        r = vE1 * ivs
-                        pd1 += (mu_k + dmu * exp(-r * r)) * N1 * s_ * vE1
-                    else:
-                        pd1 += mu_k * N1 * s_ * vE1
-                e_in += hh * (pin0 + pin1)
-                e_diss += hh * (pd0 + pd1)
-                pin0, pd0 = pin1, pd1
-                x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = x1, vx1, y1, vy1, xE1, vE1, xB1, vB1, aB1, ax1, ay1, aE1
-                N, P, Nc = N1, P1, Nc1
-                if ax1 > axp or -ax1 > axp:
-                    axp = abs(ax1)
-                if ay1 > ayp or -ay1 > ayp:
-                    ayp = abs(ay1)
-                i += 1
-            else:
+        while True:
+            # the hot loop of the current mode, up to the step's end or a substep with a switch
+            i, st, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0 = segments[self.mode](
+                st, i, n, h, t, v_cmd, self.s, self.sg, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0)
+            if i == n:
                 break
             # a substep with a switch: the generic path
             self.N, self.P, self.Nc = N, P, Nc
             self.e_in, self.e_diss = e_in, e_diss
-            st = self._substep_generic((x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), t + i * h, h,
-                                       v_cmd, pin0, pd0)
-            x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
+            st = self._substep_generic(st, t + i * h, h, v_cmd, pin0, pd0)
             N, P, Nc = self.N, self.P, self.Nc
             e_in, e_diss = self.e_in, self.e_diss
-            pin0, pd0 = _powers(c, (self.mode, self.s, self.sg), st, N, P)
-            if abs(ax) > axp:
-                axp = abs(ax)
-            if abs(ay) > ayp:
-                ayp = abs(ay)
+            pin0, pd0 = self._pw
+            if abs(st[9]) > axp:
+                axp = abs(st[9])
+            if abs(st[10]) > ayp:
+                ayp = abs(st[10])
             i += 1
+            if i == n:
+                break
         self.N, self.P, self.Nc = N, P, Nc
-        self._st = (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE)
+        self._st = st
         self.ax_peak, self.ay_peak = axp, ayp
         self.e_in, self.e_diss = e_in, e_diss
         self._pw = (pin0, pd0)
@@ -416,7 +489,10 @@ class WiperStepper:
         self.t = t + dt
 
     def _substep_generic(self, st, t, h, v_cmd, pin0, pd0):
-        """One substep on the generic path: locate and apply every switch inside it."""
+        """One substep on the generic path: locate and apply every switch inside it.
+
+        Returns the state at the substep's end; its contact forces are in ``self.N, P, Nc`` and
+        its powers in ``self._pw``."""
         c = self._c
         drv = self._drive
         remaining = h
@@ -432,7 +508,7 @@ class WiperStepper:
                     if best is None or th < best[0]:
                         best = (th, k)
             if best is None:
-                pin1, pd1 = _powers(c, disc, st1, N1, P1)
+                pin1, pd1 = self._pw = _powers(c, disc, st1, N1, P1)
                 self.e_in += 0.5 * remaining * (pin0 + pin1)
                 self.e_diss += 0.5 * remaining * (pd0 + pd1)
                 self.N, self.P, self.Nc = N1, P1, Nc1
@@ -445,7 +521,7 @@ class WiperStepper:
             self.e_diss += 0.5 * hh * (pd0 + pd1)
             t += hh
             st = self._switch(st_e, t, k)
-            pin0, pd0 = _powers(c, (self.mode, self.s, self.sg), st, self.N, self.P)
+            pin0, pd0 = self._pw = _powers(c, (self.mode, self.s, self.sg), st, self.N, self.P)
             remaining -= hh
             if remaining <= EVENT_TOL_S:
                 return st
