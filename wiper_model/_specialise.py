@@ -1,19 +1,28 @@
-"""Fold boolean flags out of a function's source: the stepper's per-mode hot loops.
+"""Fold boolean flags out of a function's source, and unroll its loop: the stepper's hot loops.
 
 :func:`specialise` parses a template (ordinary Python source), replaces the names given as flags
 by their constant values and removes the branches the constants decide: ``if`` / ``elif`` /
 ``else`` statements, ``a if FLAG else b`` expressions, ``not FLAG`` and ``and`` / ``or``
-chains.  Nothing else changes: every remaining expression is the template's, in its order, so
-the folded function computes the same floats bit for bit as the template with the flags bound
-at run time.  ``and`` / ``or`` chains are folded as conditions (their operands must be free of
+chains.  ``and`` / ``or`` chains are folded as conditions (their operands must be free of
 side effects, e.g. comparisons), which is how the template uses them.
 
-The folded source is registered with :mod:`linecache` under its file name, so tracebacks and
-profilers show the specialised lines.
+With ``unroll``, every ``while`` loop whose body has a *commit* (a statement
+``a, b, ... = a1, b1, ...`` of plain names, the new values becoming the loop's state) is unrolled
+by two: ``S; commit; T`` becomes ``S; T; if not test: commit; break; S'; T'`` where ``S'``, ``T'``
+are ``S``, ``T`` with the commit's names swapped (``a`` <-> ``a1``) and every ``break`` of ``S'``
+preceded by the commit (the state is then in the ``a1`` names).  The second copy computes from
+the first copy's results in place, so the commit runs only on the way out.  ``S`` must read the
+``a1`` names only after it writes them, and must not leave the loop other than by ``break``.
+
+Nothing else changes: every expression is the template's, in its order, so the result computes the
+same floats bit for bit as the template with the flags bound at run time.  The transformed
+source is registered with :mod:`linecache` under its file name, so tracebacks and profilers
+show its lines.
 """
 from __future__ import annotations
 
 import ast
+import copy
 import linecache
 
 
@@ -62,16 +71,68 @@ class _Fold(ast.NodeTransformer):
         return node
 
 
-def specialise(template: str, flags: dict, filename: str, namespace: dict) -> dict:
-    """Execute ``template`` with ``flags`` folded in, in a copy of ``namespace``; returns that namespace.
+class _Rename(ast.NodeTransformer):
+    def __init__(self, names: dict):
+        self.names = names
 
-    The folded source (``ast.unparse``) is registered in :mod:`linecache` as ``filename``.
+    def visit_Name(self, node):
+        if node.id in self.names:
+            return ast.copy_location(ast.Name(self.names[node.id], node.ctx), node)
+        return node
+
+
+class _CommitBeforeBreak(ast.NodeTransformer):
+    def __init__(self, commit):
+        self.commit = commit
+
+    def visit_Break(self, node):
+        return [copy.deepcopy(self.commit), node]
+
+    def visit_While(self, node):  # a nested loop's break is its own
+        return node
+
+    visit_For = visit_While
+
+
+def _is_commit(stmt) -> bool:
+    return (isinstance(stmt, ast.Assign) and len(stmt.targets) == 1
+            and isinstance(stmt.targets[0], ast.Tuple) and isinstance(stmt.value, ast.Tuple)
+            and len(stmt.targets[0].elts) == len(stmt.value.elts)
+            and all(isinstance(e, ast.Name) for e in stmt.targets[0].elts + stmt.value.elts))
+
+
+class _Unroll(ast.NodeTransformer):
+    def visit_While(self, node):
+        self.generic_visit(node)
+        k = next((j for j, stmt in enumerate(node.body) if _is_commit(stmt)), None)
+        if k is None or node.orelse:
+            return node
+        first, commit, rest = node.body[:k], node.body[k], node.body[k + 1:]
+        pairs = [(a.id, b.id) for a, b in zip(commit.targets[0].elts, commit.value.elts)]
+        swap = dict(pairs + [(b, a) for a, b in pairs])
+        second = [_CommitBeforeBreak(commit).visit(_Rename(swap).visit(copy.deepcopy(s))) for s in first + rest]
+        leave = ast.If(test=ast.UnaryOp(ast.Not(), copy.deepcopy(node.test)),
+                       body=[copy.deepcopy(commit), ast.Break()], orelse=[])
+        body = first + rest + [leave]
+        for s in second:
+            body.extend(s if isinstance(s, list) else [s])
+        node.body = body
+        return node
+
+
+def specialise(template: str, flags: dict, filename: str, namespace: dict, unroll: bool = False) -> dict:
+    """Execute ``template`` with ``flags`` folded in (and its loops unrolled by two with ``unroll``)
+    in a copy of ``namespace``; returns that namespace.
+
+    The transformed source (``ast.unparse``, also ``namespace["__source__"]``) is registered in
+    :mod:`linecache` as ``filename``.
     """
-    tree = ast.fix_missing_locations(_Fold(flags).visit(ast.parse(template)))
-    source = ast.unparse(tree) + "\n"
-    tree = ast.parse(source)  # line numbers of the folded source, for tracebacks
+    tree = _Fold(flags).visit(ast.parse(template))
+    if unroll:
+        tree = _Unroll().visit(tree)
+    source = ast.unparse(ast.fix_missing_locations(tree)) + "\n"
     linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
     ns = dict(namespace)
-    exec(compile(tree, filename, "exec"), ns)
+    exec(compile(source, filename, "exec"), ns)
     ns["__source__"] = source
     return ns

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,12 +68,15 @@ def simulate(params, v_cmd, t_end: float, dt: float = 1e-3, *, record_events: bo
     u = command_samples(v_cmd, n, dt)
     stepper = WiperStepper(params, record_events=record_events)
     names = [s.name for s in OUTPUT_SPECS]
-    rows = np.empty((n + 1, len(names)))
-    rows[0] = list(stepper.outputs().values())
-    step, outputs = stepper.step, stepper.outputs
-    for i in range(n):
-        step(i * dt, dt, float(u[i]))
-        rows[i + 1] = list(outputs().values())
+    # each row packed as doubles (the cheapest float recorder in plain Python), one array at the end
+    pack = struct.Struct(f"{len(names)}d").pack
+    step, row = stepper.step, stepper.output_row
+    packed = [pack(*row())]
+    record = packed.append
+    for i, v in enumerate(u.tolist()):
+        step(i * dt, dt, v)
+        record(pack(*row()))
+    rows = np.frombuffer(b"".join(packed)).reshape(n + 1, len(names))
     out = {name: rows[:, j].copy() for j, name in enumerate(names)}
     for spec in OUTPUT_SPECS:
         if spec.type == "Integer":

@@ -86,6 +86,7 @@ OUTPUT_SPECS: tuple[OutputSpec, ...] = (
     OutputSpec("energy.input", "J", "Real", "cumulative work of the drive and the preloads since reset"),
     OutputSpec("energy.dissipated", "J", "Real", "cumulative friction, damping and release losses since reset"),
 )
+_OUTPUT_NAMES = tuple(spec.name for spec in OUTPUT_SPECS)
 
 
 def _base(c, drv, v_cmd, xB, vB, aB, h, t1):
@@ -184,7 +185,7 @@ def _check_step(dt, v_cmd):
 _SEGMENT_TEMPLATE = '''
 def make(k, drv_at):
     (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
-     tan_f, mu_k, dmu, ivs, l_lip, sin_f, cos_f, w2, zw2) = k
+     tan_f, mu_k, dmu, ivs, rr_cut, l_lip, sin_f, cos_f, w2, zw2) = k
     exp, sqrt = math_exp, math_sqrt
 
     def segment(st, i, n, h, t0, v_cmd, s_, sg, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0):
@@ -243,7 +244,8 @@ def make(k, drv_at):
             elif MODE_SLIP:
                 if STRIBECK:
                     r = vEp * ivs
-                    aE1 = (P1 - s_ * (mu_k + dmu * exp(-r * r)) * N1) / m_l
+                    rr = r * r
+                    aE1 = (P1 - s_ * (mu_k if rr > rr_cut else mu_k + dmu * exp(-rr)) * N1) / m_l
                 else:
                     aE1 = (P1 - s_ * mu_k * N1) / m_l
             else:
@@ -288,32 +290,20 @@ def make(k, drv_at):
             if MODE_SLIP:
                 if STRIBECK:
                     r = vE1 * ivs
-                    pd1 += (mu_k + dmu * exp(-r * r)) * N1 * s_ * vE1
+                    rr = r * r
+                    pd1 += (mu_k if rr > rr_cut else mu_k + dmu * exp(-rr)) * N1 * s_ * vE1
                 else:
                     pd1 += mu_k * N1 * s_ * vE1
             e_in += hh * (pin0 + pin1)
             e_diss += hh * (pd0 + pd1)
-            pin0 = pin1
-            pd0 = pd1
-            x = x1
-            vx = vx1
-            y = y1
-            vy = vy1
-            xE = xE1
-            vE = vE1
-            xB = xB1
-            vB = vB1
-            aB = aB1
-            ax = ax1
-            ay = ay1
-            aE = aE1
-            N = N1
-            P = P1
-            Nc = Nc1
             if ax1 > axp or -ax1 > axp:
                 axp = abs(ax1)
             if ay1 > ayp or -ay1 > ayp:
                 ayp = abs(ay1)
+            # the commit: the substep's end becomes the next one's start (specialise unrolls the
+            # loop by two, swapping these names in the second copy, so this runs only on exit)
+            x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE, N, P, Nc, pin0, pd0 = (
+                x1, vx1, y1, vy1, xE1, vE1, xB1, vB1, aB1, ax1, ay1, aE1, N1, P1, Nc1, pin1, pd1)
             i += 1
         return i, (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0
 
@@ -331,7 +321,20 @@ def _segment_maker(mode: int, drive: str, stribeck: bool, lip_flip: bool):
              "MODE_FLIP": mode == FLIP, "DRIVE_TABLE": drive == "table", "DRIVE_SERVO": drive == "servo",
              "STRIBECK": stribeck, "LIP_FLIP": lip_flip}
     name = f"<wiper_model.stepper hot loop: {MODE_NAMES[mode]}, {drive} drive, stribeck={stribeck}, flip={lip_flip}>"
-    return specialise(_SEGMENT_TEMPLATE, flags, name, {"math_exp": math.exp, "math_sqrt": math.sqrt})["make"]
+    return specialise(_SEGMENT_TEMPLATE, flags, name, {"math_exp": math.exp, "math_sqrt": math.sqrt},
+                      unroll=True)["make"]
+
+
+def _stribeck_cut(c) -> float:
+    """``(v/v_s)^2`` above which ``mu_k + (mu_0 - mu_k) exp(-(v/v_s)^2)`` rounds to ``mu_k`` exactly.
+
+    There the Stribeck term is below an eighth of an ulp of ``mu_k`` (with the rounding of exp, the
+    product and the log, below half the spacing of the floats next to ``mu_k``), so the hot loop
+    may skip the exp and get the same bits (a slip faster than about 6 ``v_s``)."""
+    dmu = abs(c.mu_0 - c.mu_k)
+    if not c.mu_k > 0.0 or dmu == 0.0:
+        return math.inf
+    return math.log(8.0 * dmu / math.ulp(c.mu_k))
 
 
 def _segments(c, drv) -> tuple:
@@ -339,8 +342,8 @@ def _segments(c, drv) -> tuple:
     drive = "table" if drv is not None else "servo" if c.servo else "ideal"
     w = c.w_drive
     k = (c.m_x, c.m_y, c.k_x, c.c_x, c.k_t, c.k_n, c.c_n, c.k_y, c.c_y, c.tan_h, c.theta_g, c.F_x0, c.F_y0,
-         c.mu_s, c.N_lo, c.N_hi, c.m_l, c.c_t, c.tan_f, c.mu_k, c.mu_0 - c.mu_k, c.inv_v_s, c.l, c.sin_f,
-         c.cos_f, w * w, 2.0 * c.zeta_drive * w)
+         c.mu_s, c.N_lo, c.N_hi, c.m_l, c.c_t, c.tan_f, c.mu_k, c.mu_0 - c.mu_k, c.inv_v_s, _stribeck_cut(c),
+         c.l, c.sin_f, c.cos_f, w * w, 2.0 * c.zeta_drive * w)
     drv_at = drv.at if drv is not None else None
     return tuple(_segment_maker(m, drive, c.stribeck, c.flip)(k, drv_at) for m in _MODES)
 
@@ -535,36 +538,15 @@ class WiperStepper:
         st = self._st
         return _stored(self._c, (self.mode, self.s, self.sg), st), self.e_in, self.e_diss
 
+    def output_row(self) -> tuple:
+        """The current outputs in :data:`OUTPUT_SPECS` order (the values :meth:`outputs` names)."""
+        x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = self._st
+        c, P, mode, sg = self._c, self.P, self.mode, self.sg
+        theta_a, delta_c, e = diagnostics(self.params, x, y, xB, P)
+        return (x, y, vx, vy, ax, ay, theta_a, delta_c, e, self.N, P, int(mode), xE, self.n_slip,
+                self.n_jump, xB, vB, aB, self.ax_peak, self.ay_peak, vE, lip_angle(c, mode, sg, x, xE),
+                stored_energy(c, mode, sg, x, vx, y, vy, xE, vE, xB), self.e_in, self.e_diss)
+
     def outputs(self) -> dict:
         """Current outputs keyed by :data:`OUTPUT_SPECS` names."""
-        x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = self._st
-        P = self.P
-        theta_a, delta_c, e = diagnostics(self.params, x, y, xB, P)
-        stored, e_in, e_diss = self.energy()
-        return {
-            "blade.x": x,
-            "blade.y": y,
-            "blade.vx": vx,
-            "blade.vy": vy,
-            "blade.ax": ax,
-            "blade.ay": ay,
-            "blade.theta_a": theta_a,
-            "blade.delta_c": delta_c,
-            "arm.deflection": e,
-            "contact.N": self.N,
-            "contact.P": P,
-            "contact.mode": int(self.mode),
-            "contact.x_E": xE,
-            "contact.n_slip": self.n_slip,
-            "contact.n_jump": self.n_jump,
-            "drive.x": xB,
-            "drive.v": vB,
-            "drive.a": aB,
-            "blade.ax_peak": self.ax_peak,
-            "blade.ay_peak": self.ay_peak,
-            "contact.v_slip": vE,
-            "contact.lip_angle": lip_angle(self._c, self.mode, self.sg, x, xE),
-            "energy.stored": stored,
-            "energy.input": e_in,
-            "energy.dissipated": e_diss,
-        }
+        return dict(zip(_OUTPUT_NAMES, self.output_row()))
