@@ -52,8 +52,9 @@ def test_contact_invariants(case):
         assert FLIGHT in seen
 
 
-# The trapezoidal energy accounts close to O(h^2) (next test); 1e-4 of the input needs 2.5e-5 s
-# (1e-5 s with repeated lift-off); at the default 1e-4 s the error is 1.1e-4 to 4.5e-4 of the input.
+# The trapezoidal energy accounts close to O(h^2) (next test); 1e-4 of the input needs 5e-5 s
+# (servo) to 2.5e-5 s (also with repeated lift-off); at the default 1e-4 s the error is 5.4e-5 to
+# 2.4e-4 of the input (1.4e-3 with repeated lift-off).
 @pytest.mark.parametrize("case, h", [("servo", 2.5e-5), ("high-friction", 2.5e-5), ("ideal-step", 2.5e-5),
                                      ("ideal-liftoff-2N", 1e-5)])
 def test_energy_balance_closes(case, h):

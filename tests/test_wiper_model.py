@@ -204,8 +204,6 @@ def test_communication_step_does_not_change_results_at_same_substep(drive):
 def test_inlined_hot_loop_is_bit_identical_to_the_generic_substep(kw):
     """step() inlines _advance/forces/event_margins/powers; stepping substep by substep through the
     generic path (_substep_generic, which also handles switches) must give the same bits."""
-    from wiper_model.stepper import _powers
-
     p = WiperParameters(**kw)
     fast, slow = WiperStepper(p), WiperStepper(p)
     dt = 1e-3
@@ -220,9 +218,8 @@ def test_inlined_hot_loop_is_bit_identical_to_the_generic_substep(kw):
             slow.set_state((t,) + slow.get_state()[1:])
         if slow._drive is not None:
             slow._drive.begin(t, v)
-        for k in range(n_sub):
-            pin0, pd0 = _powers(slow._c, (slow.mode, slow.s, slow.sg), slow._st, slow.N, slow.P)
-            slow._st = slow._substep_generic(slow._st, t + k * h, h, v, pin0, pd0)
+        for k in range(n_sub):  # the powers carried on, as step() does (where the last forces were)
+            slow._st = slow._substep_generic(slow._st, t + k * h, h, v, *slow._pw)
         if slow._drive is not None:
             slow._drive.end(t + dt)
         a, b = fast.outputs(), slow.outputs()

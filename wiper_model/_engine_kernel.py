@@ -43,8 +43,8 @@ TWO_PI = 2.0 * math.pi
 
 #: float results per run
 (R_AXP, R_AYP, R_TFJ, R_X, R_VX, R_Y, R_VY, R_XE, R_VE, R_XB, R_VB, R_AB, R_AX, R_AY, R_AE, R_S,
- R_SG, R_N, R_P, R_NC, R_EIN, R_EDISS, R_EREL, R_E0, R_T, R_ERR_T, R_ERR_H) = range(27)
-N_RF = 27
+ R_SG, R_N, R_P, R_NC, R_EIN, R_EDISS, R_EREL, R_E0, R_T, R_ERR_T, R_ERR_H, R_PIN, R_PD) = range(29)
+N_RF = 29
 #: integer results per run: status (0 ok, 1 too many switches in a substep, 2 too many command
 #: changes in progress for the compiled drive), mode, n_slip, n_jump
 I_STATUS, I_MODE, I_NSLIP, I_NJUMP = range(4)
@@ -405,7 +405,8 @@ def _base(c, kind, dp, ds, v_cmd, xB, vB, aB, h, t1):
 
 @_jit
 def _advance(c, kind, dp, ds, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE, h, v_cmd, t1):
-    """stepper._advance: ``(x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE, N, P, Nc)`` after ``h``."""
+    """stepper._advance: ``(x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE, N, P, Nc, vxp, vyp, vEp)``
+    after ``h``; the last three are the predicted velocities the forces (and powers) are evaluated at."""
     h2 = 0.5 * h * h
     x1 = x + h * vx + h2 * ax
     y1 = y + h * vy + h2 * ay
@@ -417,10 +418,12 @@ def _advance(c, kind, dp, ds, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB, aB, ax,
         xE1 = xE + h * vE + h2 * aE
         vEp = vE + h * aE
     xB1, vB1, aB1 = _base(c, kind, dp, ds, v_cmd, xB, vB, aB, h, t1)
-    ax1, ay1, aE1, N1, P1, Nc1 = _forces(c, mode, s, sg, x1, vx + h * ax, y1, vy + h * ay, xE1, vEp, xB1, vB1)
+    vxp = vx + h * ax
+    vyp = vy + h * ay
+    ax1, ay1, aE1, N1, P1, Nc1 = _forces(c, mode, s, sg, x1, vxp, y1, vyp, xE1, vEp, xB1, vB1)
     vE1 = 0.0 if held else vE + 0.5 * h * (aE + aE1)
     return (x1, vx + 0.5 * h * (ax + ax1), y1, vy + 0.5 * h * (ay + ay1), xE1, vE1, xB1, vB1, aB1,
-            ax1, ay1, aE1, N1, P1, Nc1)
+            ax1, ay1, aE1, N1, P1, Nc1, vxp, vyp, vEp)
 
 
 @_jit
@@ -464,8 +467,9 @@ def _locate(c, kind, dp, ds, mode, s, sg, st, h, v_cmd, t0, g0, g1, which, event
 def _substep_generic(c, kind, dp, ds, st, mode, s, sg, N, P, Nc, t, h, v_cmd, pin0, pd0,
                      acc, cnt, max_events, event_tol):
     """stepper._substep_generic.  ``acc`` = [e_in, e_diss, e_release, t_first_jump] and
-    ``cnt`` = [n_slip, n_jump] are updated in place.  Returns ``(ok, st, mode, s, sg, N, P, Nc, t)``
-    (``ok`` False: more than ``max_events`` switches; ``t`` where it stopped)."""
+    ``cnt`` = [n_slip, n_jump] are updated in place.  Returns ``(ok, st, mode, s, sg, N, P, Nc, t,
+    pin, pd)`` (``ok`` False: more than ``max_events`` switches; ``t`` where it stopped; ``pin, pd``
+    the powers at the end, stepper._pw)."""
     remaining = h
     for _ in range(max_events):
         x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
@@ -484,16 +488,16 @@ def _substep_generic(c, kind, dp, ds, st, mode, s, sg, N, P, Nc, t, h, v_cmd, pi
                     best_th = th
                     best_k = k
         if best_k < 0:
-            pin1, pd1 = _powers(c, mode, s, sg, r1[0], r1[1], r1[2], r1[3], r1[4], r1[5], r1[6], r1[7], N1, P1)
+            pin1, pd1 = _powers(c, mode, s, sg, r1[0], r1[15], r1[2], r1[16], r1[4], r1[17], r1[6], r1[7], N1, P1)
             acc[0] += 0.5 * remaining * (pin0 + pin1)
             acc[1] += 0.5 * remaining * (pd0 + pd1)
             st1 = (r1[0], r1[1], r1[2], r1[3], r1[4], r1[5], r1[6], r1[7], r1[8], r1[9], r1[10], r1[11])
-            return True, st1, mode, s, sg, N1, P1, Nc1, t
+            return True, st1, mode, s, sg, N1, P1, Nc1, t, pin1, pd1
         hh = best_th * remaining
         re = _advance(c, kind, dp, ds, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE,
                       hh, v_cmd, t + hh)
         N, P, Nc = re[12], re[13], re[14]
-        pin1, pd1 = _powers(c, mode, s, sg, re[0], re[1], re[2], re[3], re[4], re[5], re[6], re[7], N, P)
+        pin1, pd1 = _powers(c, mode, s, sg, re[0], re[15], re[2], re[16], re[4], re[17], re[6], re[7], N, P)
         acc[0] += 0.5 * hh * (pin0 + pin1)
         acc[1] += 0.5 * hh * (pd0 + pd1)
         t += hh
@@ -516,8 +520,8 @@ def _substep_generic(c, kind, dp, ds, st, mode, s, sg, N, P, Nc, t, h, v_cmd, pi
         pin0, pd0 = _powers(c, mode, s, sg, x, vx, y, vy, xE1, vE1, xB, vB, N, P)
         remaining -= hh
         if remaining <= event_tol:
-            return True, st, mode, s, sg, N, P, Nc, t
-    return False, st, mode, s, sg, N, P, Nc, t
+            return True, st, mode, s, sg, N, P, Nc, t, pin0, pd0
+    return False, st, mode, s, sg, N, P, Nc, t, pin0, pd0
 
 
 @_jit
@@ -657,6 +661,8 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
             rec[0, j] = _signal(codes[j], c, st, mode, sg, N, P, cnt[0], cnt[1], axp, ayp, acc[0], acc[1], 0.0, 0.0)
     t = 0.0
     tnow = 0.0
+    # the powers the energy accounts carry into the next substep (stepper._pw, from its reset)
+    pin0, pd0 = _powers(c, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB, N, P)
     for kstep in range(n_steps):
         t = kstep * dt
         # the command: square_command(k dt) through the shaper's taps (StreamingShaper.process)
@@ -680,9 +686,9 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
             ax, ay, aE, N, P, Nc = _forces(c, mode, s, sg, x, vx, y, vy, xE, vE, xB, v_cmd)
             vB = v_cmd
             aB = 0.0
+            pin0, pd0 = _powers(c, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB, N, P)
         e_in = acc[0]
         e_diss = acc[1]
-        pin0, pd0 = _powers(c, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB, N, P)
         i = 0
         while i < n:
             s_ = s
@@ -715,13 +721,15 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
                 du = vyp - tg * vxp
                 tphi = 0.0
                 dflip = 0.0
+                ddf = 0.0
                 if mode == FLIP:
                     sphi = (x1 - xE1) / l_lip
                     cphi = math.sqrt(_pymax0(1.0 - sphi * sphi))
                     tphi = sphi / cphi
                     dflip = -u_ + l_lip * (cphi - cos_f)
                     Ns = k_n * dflip
-                    Nr = Ns + c_n * (-du - tphi * vxp)
+                    ddf = -du - tphi * vxp
+                    Nr = Ns + c_n * ddf
                     N1 = 0.0 if dflip <= 0.0 or Nr < 0.0 else Nr
                 else:
                     Ns = k_n * -u_
@@ -730,18 +738,19 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
                 Nc1 = Nr if Nr < Ns else Ns
                 de = vxp + du * th - vB1
                 Fa = k_x * (x1 + u_ * th - xB1) + c_x * de
+                dv = vxp - vEp
+                mu = mu_k
                 if mode == FLIP:
                     P1 = -N1 * tphi
                 else:
-                    P1 = k_t * (x1 - off - xE1) + c_t * (vxp - vEp)
+                    P1 = k_t * (x1 - off - xE1) + c_t * dv
                 if held:
                     aE1 = 0.0
                 elif mode == SLIP:
                     if stribeck:
                         r = vEp * ivs
-                        aE1 = (P1 - s_ * (mu_k + dmu * math.exp(-r * r)) * N1) / m_l
-                    else:
-                        aE1 = (P1 - s_ * mu_k * N1) / m_l
+                        mu = mu_k + dmu * math.exp(-r * r)
+                    aE1 = (P1 - s_ * mu * N1) / m_l
                 else:
                     aE1 = P1 / m_l
                 fy = -Fa * th - k_y * u_ - c_y * vyp - F_y0 + N1
@@ -762,24 +771,18 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
                     switched = True
                     break
                 vy1 = vy + hh * (ay + ay1)
-                de = vx1 + (vy1 - tg * vx1) * th - vB1
-                Fa = k_x * (x1 + u_ * th - xB1) + c_x * de
-                pin1 = -Fa * vB1 - F_x0 * vx1 - F_y0 * vy1
-                pd1 = c_x * de * de + c_y * vy1 * vy1
+                # the powers where the forces were evaluated (the predicted state)
+                pin1 = -Fa * vB1 - F_x0 * vxp - F_y0 * vyp
+                pd1 = c_x * de * de + c_y * vyp * vyp
                 if mode == FLIP:
                     if dflip > 0.0:
-                        pd1 += (N1 - k_n * dflip) * (-(vy1 - tg * vx1) - tphi * vx1)
+                        pd1 += (N1 - Ns) * ddf
                 else:
                     if mode != FLIGHT and u_ < 0.0:
-                        pd1 += (N1 + k_n * u_) * (tg * vx1 - vy1)
-                    dv = vx1 - vE1
+                        pd1 -= (N1 - Ns) * du
                     pd1 += c_t * dv * dv
                 if mode == SLIP:
-                    if stribeck:
-                        r = vE1 * ivs
-                        pd1 += (mu_k + dmu * math.exp(-r * r)) * N1 * s_ * vE1
-                    else:
-                        pd1 += mu_k * N1 * s_ * vE1
+                    pd1 += mu * N1 * abs(vEp)
                 e_in += hh * (pin0 + pin1)
                 e_diss += hh * (pd0 + pd1)
                 pin0 = pin1
@@ -809,7 +812,7 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
             # a substep with a switch: the generic path
             acc[0] = e_in
             acc[1] = e_diss
-            ok2, st, mode, s, sg, N, P, Nc, tnow = _substep_generic(
+            ok2, st, mode, s, sg, N, P, Nc, tnow, pin0, pd0 = _substep_generic(
                 c, kind, dp, ds, (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), mode, s, sg, N, P, Nc,
                 t + i * h, h, v_cmd, pin0, pd0, acc, cnt, max_events, event_tol)
             x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
@@ -819,7 +822,6 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
                 break
             e_in = acc[0]
             e_diss = acc[1]
-            pin0, pd0 = _powers(c, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB, N, P)
             if abs(ax) > axp:
                 axp = abs(ax)
             if abs(ay) > ayp:
@@ -865,6 +867,8 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
     rf[R_T] = tnow
     rf[R_ERR_T] = err_t
     rf[R_ERR_H] = h
+    rf[R_PIN] = pin0
+    rf[R_PD] = pd0
     ri[I_STATUS] = status
     ri[I_MODE] = mode
     ri[I_NSLIP] = cnt[0]

@@ -113,7 +113,8 @@ class ManyResult:
     ``status`` 0: the run reached ``t_end``; -1: it failed (``message[i]`` says why; its other
     entries are then not meaningful).  ``engine[i]``: ``"numba"`` or ``"stepper"``.
     ``state``: the 12 continuous states ``(x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE)`` at the
-    end; ``energy``: ``(stored, input, dissipated, released)`` in J.  ``signals[name]``: the
+    end; ``energy``: ``(stored, input, dissipated, released)`` in J; ``powers``: the input and
+    dissipated power the energy accounts carry on (the last item of the stepper's state).  ``signals[name]``: the
     recorded signal, shape ``(n, len(time))``, at ``time`` (row 0: the initial outputs).
     """
 
@@ -139,6 +140,7 @@ class ManyResult:
     energy: np.ndarray
     e0: np.ndarray
     drive_state: list
+    powers: np.ndarray
     time: np.ndarray
     signals: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
@@ -153,7 +155,7 @@ class ManyResult:
                 float(self.sg[i]), float(self.N[i]), float(self.P[i]), float(self.Nc[i]), int(self.n_slip[i]),
                 int(self.n_jump[i]), float(self.t_first_jump[i]), float(self.ax_peak[i]), float(self.ay_peak[i]),
                 float(self.energy[i, 1]), float(self.energy[i, 2]), float(self.energy[i, 3]), float(self.e0[i]),
-                self.drive_state[i])
+                self.drive_state[i], (float(self.powers[i, 0]), float(self.powers[i, 1])))
 
     def metrics(self, i: int) -> dict:
         """Run ``i``'s headline numbers, keyed by the stepper's output names."""
@@ -171,7 +173,8 @@ def _empty_result(n, t_end, dt, n_rows, names):
         engine=[""] * n, ax_peak=nan.copy(), ay_peak=nan.copy(), n_slip=np.zeros(n, dtype=np.int64),
         n_jump=np.zeros(n, dtype=np.int64), t_first_jump=nan.copy(), t=nan.copy(), state=np.full((n, 12), np.nan),
         mode=np.zeros(n, dtype=np.int64), s=nan.copy(), sg=nan.copy(), N=nan.copy(), P=nan.copy(), Nc=nan.copy(),
-        energy=np.full((n, 4), np.nan), e0=nan.copy(), drive_state=[None] * n, time=np.arange(n_rows) * 0.0,
+        energy=np.full((n, 4), np.nan), e0=nan.copy(), drive_state=[None] * n, powers=np.full((n, 2), np.nan),
+        time=np.arange(n_rows) * 0.0,
         signals={k: np.full((n, n_rows), np.nan) for k in names})
 
 
@@ -297,12 +300,13 @@ def _run_stepper(res, i, p, cmd, n_steps, dt, names, every):
         res.status[i] = -1
         res.message[i] = str(exc)
         return
-    (t, stt, mode, s, sg, N, P, Nc, n_slip, n_jump, tfj, axp, ayp, e_in, e_diss, e_rel, e0, drv) = st.get_state()
+    (t, stt, mode, s, sg, N, P, Nc, n_slip, n_jump, tfj, axp, ayp, e_in, e_diss, e_rel, e0, drv, pw) = st.get_state()
     res.t[i], res.state[i], res.mode[i], res.s[i], res.sg[i] = t, stt, mode, s, sg
     res.N[i], res.P[i], res.Nc[i], res.n_slip[i], res.n_jump[i] = N, P, Nc, n_slip, n_jump
     res.t_first_jump[i], res.ax_peak[i], res.ay_peak[i], res.e0[i] = tfj, axp, ayp, e0
     res.energy[i] = (st.energy()[0], e_in, e_diss, e_rel)
     res.drive_state[i] = drv
+    res.powers[i] = pw
 
 
 # -- the compiled path ---------------------------------------------------------------------------
@@ -332,7 +336,7 @@ def _pack(k, params, cmds, dt):
         coef[r, k.K_C] = p.k_c
         kind[r] = _DRIVE_KIND[p.drive_model]
         stp = WiperStepper(p)
-        (_, stt, mode, s, sg, N, P, Nc, _, _, _, axp, ayp, _, _, _, e0, drv) = stp.get_state()
+        (_, stt, mode, s, sg, N, P, Nc, _, _, _, axp, ayp, _, _, _, e0, drv, _) = stp.get_state()
         st0[r] = stt
         sf0[r] = (s, sg, N, P, Nc, axp, ayp, e0)
         mode0[r] = mode
@@ -400,6 +404,7 @@ def _run_kernel(k, res, idx, params, cmds, n_steps, dt, names, every, threads):
         res.mode[i], res.n_slip[i], res.n_jump[i] = ri[r, k.I_MODE], ri[r, k.I_NSLIP], ri[r, k.I_NJUMP]
         stored = _stored_energy(params[r], int(res.mode[i]), float(res.sg[i]), res.state[i])
         res.energy[i] = (stored, f[k.R_EIN], f[k.R_EDISS], f[k.R_EREL])
+        res.powers[i] = (f[k.R_PIN], f[k.R_PD])
         if kind[r] >= 2:
             if kind[r] == 4:
                 res.drive_state[i] = tuple(float(v) for v in ds[r, :5])

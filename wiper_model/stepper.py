@@ -18,11 +18,19 @@ continues in the new mode.  Nothing is smoothed.
 
 The energy accounts (``energy.input``, ``energy.dissipated``) integrate the input and
 dissipated powers of :func:`~wiper_model.model.powers` with the trapezoidal rule over every
-substep; the stored energy released where a constraint takes over at a switch (the lip tip
+substep, each power evaluated where the forces are (the substep's end positions with the
+predicted velocities ``v + h a``): the powers of the forces the integrator applies, which also
+reuses the force evaluation's terms.  The balance closes to O(h^2) as at the end state, and 2 to
+2.5 times tighter (tests/test_wiper_contact_v2.py); the contact and friction terms are never
+negative.  The stored energy released where a constraint takes over at a switch (the lip tip
 caught, the lip spring let go at the start of a flip) is booked as dissipated there.
 
-Memory is O(1) per step: the stepper keeps the current state, counters and the
-peak-hold values, and records nothing.
+Memory is O(1) per step: the stepper keeps the current state, counters, the peak-hold values
+and the powers carried into the next substep, and records nothing.
+
+Speed: the hot loop (``_SEGMENT_TEMPLATE``) is one template folded per mode and drive by
+:mod:`wiper_model._specialise` and unrolled by two; a substep with a switch takes the generic
+path (``_substep_generic`` on :func:`~wiper_model.model.forces`), which it matches bit for bit.
 """
 from __future__ import annotations
 
@@ -102,7 +110,9 @@ def _base(c, drv, v_cmd, xB, vB, aB, h, t1):
 
 def _advance(c, disc, st, h, v_cmd, drv, t1):
     """One substep of size ``h`` from ``st = (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE)``
-    in the discrete state ``disc = (mode, s, sg)``.  Returns ``(state, N, P, Nc)`` at its end."""
+    in the discrete state ``disc = (mode, s, sg)``.  Returns ``(state, N, P, Nc, pred)`` at its end;
+    ``pred = (x, vx, y, vy, xE, vE, xB, vB)`` is the predicted state the forces were evaluated at
+    (the end positions and the predicted velocities), where the powers are evaluated too."""
     mode, s, sg = disc
     x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
     h2 = 0.5 * h * h
@@ -113,10 +123,11 @@ def _advance(c, disc, st, h, v_cmd, drv, t1):
     else:
         xE1, vEp = xE + h * vE + h2 * aE, vE + h * aE
     xB1, vB1, aB1 = _base(c, drv, v_cmd, xB, vB, aB, h, t1)
-    ax1, ay1, aE1, N1, P1, Nc1 = forces(c, mode, s, sg, x1, vx + h * ax, y1, vy + h * ay, xE1, vEp, xB1, vB1)
+    pred = (x1, vx + h * ax, y1, vy + h * ay, xE1, vEp, xB1, vB1)
+    ax1, ay1, aE1, N1, P1, Nc1 = forces(c, mode, s, sg, *pred)
     vE1 = 0.0 if mode == STICK or mode == FLIP else vE + 0.5 * h * (aE + aE1)
     return ((x1, vx + 0.5 * h * (ax + ax1), y1, vy + 0.5 * h * (ay + ay1), xE1, vE1, xB1, vB1, aB1,
-             ax1, ay1, aE1), N1, P1, Nc1)
+             ax1, ay1, aE1), N1, P1, Nc1, pred)
 
 
 def _margins(c, disc, st, N, P, Nc):
@@ -136,9 +147,11 @@ def _stored(c, disc, st):
     return stored_energy(c, mode, sg, x, vx, y, vy, xE, vE, xB)
 
 
-def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which):
-    """Fraction ``theta`` of the substep where margin ``which`` crosses zero (triggered side)."""
+def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which, end):
+    """Fraction ``theta`` of the substep where margin ``which`` crosses zero (triggered side), and
+    ``_advance`` to it.  ``end`` is ``_advance`` over the whole substep (``theta = 1``)."""
     lo, hi, glo, ghi = 0.0, 1.0, g0, g1
+    at_hi = end
     side = 0
     tol = EVENT_TOL_S / h
     # converged when the bracket is below the time tolerance, or when the triggered end is
@@ -150,10 +163,11 @@ def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which):
         th = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
         if not lo < th < hi:
             th = 0.5 * (lo + hi)
-        st1, N1, P1, Nc1 = _advance(c, disc, st, th * h, v_cmd, drv, t0 + th * h)
+        at = _advance(c, disc, st, th * h, v_cmd, drv, t0 + th * h)
+        st1, N1, P1, Nc1, _ = at
         g = _margins(c, disc, st1, N1, P1, Nc1)[which][0]
         if g <= 0.0:
-            hi, ghi = th, g
+            hi, ghi, at_hi = th, g, at
             if side == -1:
                 glo *= 0.5
             side = -1
@@ -162,7 +176,7 @@ def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which):
             if side == 1:
                 ghi *= 0.5
             side = 1
-    return hi
+    return hi, at_hi
 
 
 def _check_step(dt, v_cmd):
@@ -226,28 +240,31 @@ def make(k, drv_at):
                 tphi = sphi / cphi
                 dflip = -u + l_lip * (cphi - cos_f)
                 Ns = k_n * dflip
-                Nr = Ns + c_n * (-du - tphi * vxp)
+                ddf = -du - tphi * vxp
+                Nr = Ns + c_n * ddf
                 N1 = 0.0 if dflip <= 0.0 or Nr < 0.0 else Nr
             else:
                 Ns = k_n * -u
                 Nr = Ns - c_n * du
                 N1 = 0.0 if MODE_FLIGHT or u >= 0.0 or Nr < 0.0 else Nr
             Nc1 = Nr if Nr < Ns else Ns
-            Fs = k_x * (x1 + u * th - xB1)  # the arm spring's part of Fa (also at the substep's end)
-            Fa = Fs + c_x * (vxp + du * th - vB1)
+            de = vxp + du * th - vB1
+            Fa = k_x * (x1 + u * th - xB1) + c_x * de
             if MODE_FLIP:
                 P1 = -N1 * tphi
             else:
-                P1 = k_t * (x1 - off - xE1) + c_t * (vxp - vEp)
+                dv = vxp - vEp
+                P1 = k_t * (x1 - off - xE1) + c_t * dv
             if MODE_STICK or MODE_FLIP:
                 aE1 = 0.0
             elif MODE_SLIP:
                 if STRIBECK:
                     r = vEp * ivs
                     rr = r * r
-                    aE1 = (P1 - s_ * (mu_k if rr > rr_cut else mu_k + dmu * exp(-rr)) * N1) / m_l
+                    mu = mu_k if rr > rr_cut else mu_k + dmu * exp(-rr)
                 else:
-                    aE1 = (P1 - s_ * mu_k * N1) / m_l
+                    mu = mu_k
+                aE1 = (P1 - s_ * mu * N1) / m_l
             else:
                 aE1 = P1 / m_l
             Fth = Fa * th
@@ -274,26 +291,19 @@ def make(k, drv_at):
             elif not N_hi - Nc1 > 0.0:
                 break
             vy1 = vy + hh * (ay + ay1)
-            # input and dissipated power at the substep's end (model.powers)
-            dyv = vy1 - tg * vx1
-            de = vx1 + dyv * th - vB1
-            pin1 = -(Fs + c_x * de) * vB1 - F_x0 * vx1 - F_y0 * vy1
-            pd1 = c_x * de * de + c_y * vy1 * vy1
+            # input and dissipated power where the forces were evaluated (model.powers at the
+            # predicted state: the end positions, the predicted velocities)
+            pin1 = -Fa * vB1 - F_x0 * vxp - F_y0 * vyp
+            pd1 = c_x * de * de + c_y * vyp * vyp
             if MODE_FLIP:
                 if dflip > 0.0:
-                    pd1 += (N1 - k_n * dflip) * (-dyv - tphi * vx1)
+                    pd1 += (N1 - Ns) * ddf
             else:
                 if not MODE_FLIGHT and u < 0.0:
-                    pd1 -= (N1 + k_n * u) * dyv
-                dv = vx1 - vE1
+                    pd1 -= (N1 - Ns) * du
                 pd1 += c_t * dv * dv
             if MODE_SLIP:
-                if STRIBECK:
-                    r = vE1 * ivs
-                    rr = r * r
-                    pd1 += (mu_k if rr > rr_cut else mu_k + dmu * exp(-rr)) * N1 * s_ * vE1
-                else:
-                    pd1 += mu_k * N1 * s_ * vE1
+                pd1 += mu * N1 * abs(vEp)
             e_in += hh * (pin0 + pin1)
             e_diss += hh * (pd0 + pd1)
             if ax1 > axp or -ax1 > axp:
@@ -388,26 +398,29 @@ class WiperStepper:
         self.e_diss = 0.0
         self.e_release = 0.0
         self._e0 = _stored(c, (STICK, 1.0, 1.0), self._st)
-        self._pw = None
+        self._pw = _powers(c, (STICK, 1.0, 1.0), self._st, N, P)
         if self._drive is not None:
             self._drive.reset()
         if self.events is not None:
             self.events.clear()
 
     def get_state(self) -> tuple:
-        """A plain, picklable copy of the whole state (for FMU get/set state and rollback)."""
+        """A plain, picklable copy of the whole state (for FMU get/set state and rollback).
+
+        The last item is ``(p_in, p_d)``, the powers the energy accounts carry into the next
+        substep (evaluated where the last forces were, not a function of the state alone)."""
         drive = self._drive.get_state() if self._drive is not None else None
         return (self.t, self._st, self.mode, self.s, self.sg, self.N, self.P, self.Nc, self.n_slip,
                 self.n_jump, self.t_first_jump, self.ax_peak, self.ay_peak, self.e_in, self.e_diss,
-                self.e_release, self._e0, drive)
+                self.e_release, self._e0, drive, self._pw)
 
     def set_state(self, state) -> None:
         """Restore a state returned by :meth:`get_state`."""
         (self.t, st, self.mode, self.s, self.sg, self.N, self.P, self.Nc, self.n_slip,
          self.n_jump, self.t_first_jump, self.ax_peak, self.ay_peak, self.e_in, self.e_diss,
-         self.e_release, self._e0, drive) = state
+         self.e_release, self._e0, drive, pw) = state
         self._st = tuple(float(v) for v in st)
-        self._pw = None
+        self._pw = (float(pw[0]), float(pw[1]))
         if self._drive is not None:
             self._drive.set_state(drive)
 
@@ -454,10 +467,10 @@ class WiperStepper:
             x, vx, y, vy, xE, vE, xB, _, aB, _, _, _ = st
             ax, ay, aE, N, P, Nc = forces(self._c, self.mode, self.s, self.sg, x, vx, y, vy, xE, vE, xB, v_cmd)
             st = (x, vx, y, vy, xE, vE, xB, v_cmd, 0.0, ax, ay, aE)
-        pw = self._pw
-        if pw is None or st is not self._st:  # the powers at the step's start (kept from the last step)
-            pw = _powers(self._c, (self.mode, self.s, self.sg), st, N, P)
-        pin0, pd0 = pw
+        if st is self._st:
+            pin0, pd0 = self._pw  # the powers at the step's start, kept from the last step
+        else:  # the refreshed state's
+            pin0, pd0 = _powers(self._c, (self.mode, self.s, self.sg), st, N, P)
         axp, ayp = self.ax_peak, self.ay_peak
         e_in, e_diss = self.e_in, self.e_diss
         segments = self._segments
@@ -501,25 +514,27 @@ class WiperStepper:
         remaining = h
         for _ in range(MAX_EVENTS_PER_SUBSTEP):
             disc = (self.mode, self.s, self.sg)
-            st1, N1, P1, Nc1 = _advance(c, disc, st, remaining, v_cmd, drv, t + remaining)
+            end = _advance(c, disc, st, remaining, v_cmd, drv, t + remaining)
+            st1, N1, P1, Nc1, pred = end
             g1 = _margins(c, disc, st1, N1, P1, Nc1)
-            g0 = _margins(c, disc, st, self.N, self.P, self.Nc)
+            g0 = None
             best = None
             for k, (g, _) in enumerate(g1):
                 if g <= 0.0:
-                    th = _locate(c, disc, st, remaining, v_cmd, drv, t, max(g0[k][0], 0.0), g, k)
+                    if g0 is None:
+                        g0 = _margins(c, disc, st, self.N, self.P, self.Nc)
+                    th, at = _locate(c, disc, st, remaining, v_cmd, drv, t, max(g0[k][0], 0.0), g, k, end)
                     if best is None or th < best[0]:
-                        best = (th, k)
+                        best = (th, k, at)
             if best is None:
-                pin1, pd1 = self._pw = _powers(c, disc, st1, N1, P1)
+                pin1, pd1 = self._pw = _powers(c, disc, pred, N1, P1)
                 self.e_in += 0.5 * remaining * (pin0 + pin1)
                 self.e_diss += 0.5 * remaining * (pd0 + pd1)
                 self.N, self.P, self.Nc = N1, P1, Nc1
                 return st1
-            th, k = best
+            th, k, (st_e, self.N, self.P, self.Nc, pred) = best  # the state at the switch (from _locate)
             hh = th * remaining
-            st_e, self.N, self.P, self.Nc = _advance(c, disc, st, hh, v_cmd, drv, t + hh)
-            pin1, pd1 = _powers(c, disc, st_e, self.N, self.P)
+            pin1, pd1 = _powers(c, disc, pred, self.N, self.P)
             self.e_in += 0.5 * hh * (pin0 + pin1)
             self.e_diss += 0.5 * hh * (pd0 + pd1)
             t += hh
