@@ -67,8 +67,16 @@ class _Fold(ast.NodeTransformer):
     def visit_If(self, node):
         self.generic_visit(node)
         if isinstance(node.test, ast.Constant):
-            return (node.body if node.test.value else node.orelse) or [ast.Pass()]
+            return node.body if node.test.value else node.orelse  # (an empty list drops the if)
         return node
+
+
+def _fill_empty_bodies(tree):
+    """``pass`` in the bodies the folding emptied (an empty ``else`` is no ``else``)."""
+    for node in ast.walk(tree):
+        if getattr(node, "body", None) == []:
+            node.body.append(ast.Pass())
+    return tree
 
 
 class _Rename(ast.NodeTransformer):
@@ -127,7 +135,7 @@ def specialise(template: str, flags: dict, filename: str, namespace: dict, unrol
     The transformed source (``ast.unparse``, also ``namespace["__source__"]``) is registered in
     :mod:`linecache` as ``filename``.
     """
-    tree = _Fold(flags).visit(ast.parse(template))
+    tree = _fill_empty_bodies(_Fold(flags).visit(ast.parse(template)))
     if unroll:
         tree = _Unroll().visit(tree)
     source = ast.unparse(ast.fix_missing_locations(tree)) + "\n"

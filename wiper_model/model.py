@@ -109,8 +109,7 @@ def forces(c: Coeffs, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB):
     contact force, ``max(0, k_n d + c_n dd/dt)`` for ``d > 0`` in contact, 0 in FLIGHT.  ``P`` is the lip force on the arm
     (positive pulling it towards -x).
     """
-    tg = c.theta_g
-    th = c.tan_h
+    m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0 = c[:13]  # (one look-up, not 20)
     u = y - tg * x
     du = vy - tg * vx
     d = -u
@@ -122,23 +121,24 @@ def forces(c: Coeffs, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB):
         tphi = sphi / cphi
         d += c.l * (cphi - c.cos_f)
         dd -= tphi * vx
-    Nr = c.k_n * d + c.c_n * dd
-    Ns = c.k_n * d
+    Ns = k_n * d
+    Nr = Ns + c_n * dd
     Nc = Nr if Nr < Ns else Ns
     N = 0.0 if mode == FLIGHT or d <= 0.0 or Nr < 0.0 else Nr
-    Fa = c.k_x * (x + u * th - xB) + c.c_x * (vx + du * th - vB)
+    Fa = k_x * (x + u * th - xB) + c_x * (vx + du * th - vB)
     aE = 0.0
     if mode == FLIP:
         P = -N * tphi
     else:
-        P = c.k_t * (x - lean_offset(c, sg) - xE) + c.c_t * (vx - vE)
+        P = k_t * (x - lean_offset(c, sg) - xE) + c.c_t * (vx - vE)
         if mode == SLIP:
             aE = (P - s * friction_coefficient(c, abs(vE)) * N) / c.m_l
         elif mode == FLIGHT:
             aE = P / c.m_l
-    fy = -Fa * th - c.k_y * u - c.c_y * vy - c.F_y0 + N
-    ax = (-Fa - c.F_x0 - P + tg * (th * Fa + c.k_y * u - N)) / c.m_x
-    ay = fy / c.m_y
+    kyu = k_y * u
+    fy = -Fa * th - kyu - c_y * vy - F_y0 + N
+    ax = (-Fa - F_x0 - P + tg * (th * Fa + kyu - N)) / m_x
+    ay = fy / m_y
     return ax, ay, aE, N, P, Nc
 
 

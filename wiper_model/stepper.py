@@ -194,7 +194,7 @@ def _check_step(dt, v_cmd):
 # (tests/test_wiper_model.py checks it is bit-identical to the generic path; the numba kernel
 # wiper_model/_engine_kernel.py ports it line by line).  This is a template: _segment_maker folds
 # the flags (one MODE_* true; the drive: DRIVE_TABLE, DRIVE_SERVO or neither for the ideal drive;
-# STRIBECK, LIP_FLIP) out of it with wiper_model._specialise, so a substep runs no mode, drive or
+# the _OPTIONS) out of it with wiper_model._specialise, so a substep runs no mode, drive or
 # option test.  ``make`` binds one stepper's coefficients (``_segments``).
 _SEGMENT_TEMPLATE = '''
 def make(k, drv_at):
@@ -209,6 +209,8 @@ def make(k, drv_at):
         off = sg * l_lip * sin_f if LIP_FLIP else 0.0
         if DRIVE_SERVO:
             wv = w2 * (v_cmd - vB)  # the jerk's velocity term at the substep's start
+        elif not DRIVE_TABLE:
+            hv = h * v_cmd  # the ideal drive's base displacement per substep
         while i < n:
             x1 = x + h * vx + h2 * ax
             y1 = y + h * vy + h2 * ay
@@ -221,7 +223,7 @@ def make(k, drv_at):
                 wv = w2 * (v_cmd - vB1)
                 aB1 = aB + hh * (j0 + (wv - zw2 * (aB + h * j0)))
             else:
-                xB1 = xB + h * v_cmd
+                xB1 = xB + hv
                 vB1 = v_cmd
                 aB1 = 0.0
             vxp = vx + h * ax
@@ -232,8 +234,12 @@ def make(k, drv_at):
             else:
                 xE1 = xE + h * vE + h2 * aE
                 vEp = vE + h * aE
-            u = y1 - tg * x1
-            du = vyp - tg * vxp
+            if GLASS_SLOPE:
+                u = y1 - tg * x1
+                du = vyp - tg * vxp
+            else:  # flat glass, tg = 0 (the same values but for the sign of an exact zero)
+                u = y1
+                du = vyp
             if MODE_FLIP:
                 sphi = (x1 - xE1) / l_lip
                 cphi = sqrt(max(0.0, 1.0 - sphi * sphi))
@@ -253,8 +259,14 @@ def make(k, drv_at):
             if MODE_FLIP:
                 P1 = -N1 * tphi
             else:
-                dv = vxp - vEp
-                P1 = k_t * (x1 - off - xE1) + c_t * dv
+                if MODE_STICK:
+                    dv = vxp  # vxp - vEp, vEp = 0.0
+                else:
+                    dv = vxp - vEp
+                if LIP_FLIP:
+                    P1 = k_t * (x1 - off - xE1) + c_t * dv
+                else:  # off = 0.0
+                    P1 = k_t * (x1 - xE1) + c_t * dv
             if MODE_STICK or MODE_FLIP:
                 aE1 = 0.0
             elif MODE_SLIP:
@@ -268,9 +280,24 @@ def make(k, drv_at):
             else:
                 aE1 = P1 / m_l
             Fth = Fa * th
-            kyu = k_y * u
-            ax1 = (-Fa - F_x0 - P1 + tg * (Fth + kyu - N1)) / m_x
-            ay1 = (-Fth - kyu - c_y * vyp - F_y0 + N1) / m_y
+            # the arm's normal spring k_y and damper c_y, and the slope terms, only where they are
+            # not zero (dropping a zero term gives the same values but for the sign of an exact zero)
+            if ARM_Y_SPRING:
+                kyu = k_y * u
+            if GLASS_SLOPE and ARM_Y_SPRING:
+                ax1 = (-Fa - F_x0 - P1 + tg * (Fth + kyu - N1)) / m_x
+            elif GLASS_SLOPE:
+                ax1 = (-Fa - F_x0 - P1 + tg * (Fth - N1)) / m_x
+            else:
+                ax1 = (-Fa - F_x0 - P1) / m_x
+            if ARM_Y_SPRING and ARM_Y_DAMPER:
+                ay1 = (-Fth - kyu - c_y * vyp - F_y0 + N1) / m_y
+            elif ARM_Y_SPRING:
+                ay1 = (-Fth - kyu - F_y0 + N1) / m_y
+            elif ARM_Y_DAMPER:
+                ay1 = (-Fth - c_y * vyp - F_y0 + N1) / m_y
+            else:
+                ay1 = (-Fth - F_y0 + N1) / m_y
             vx1 = vx + hh * (ax + ax1)
             if MODE_STICK or MODE_FLIP:
                 vE1 = 0.0
@@ -294,7 +321,10 @@ def make(k, drv_at):
             # input and dissipated power where the forces were evaluated (model.powers at the
             # predicted state: the end positions, the predicted velocities)
             pin1 = -Fa * vB1 - F_x0 * vxp - F_y0 * vyp
-            pd1 = c_x * de * de + c_y * vyp * vyp
+            if ARM_Y_DAMPER:
+                pd1 = c_x * de * de + c_y * vyp * vyp
+            else:  # + 0.0 exactly
+                pd1 = c_x * de * de
             if MODE_FLIP:
                 if dflip > 0.0:
                     pd1 += (N1 - Ns) * ddf
@@ -321,16 +351,19 @@ def make(k, drv_at):
 '''
 
 _MODES = (STICK, SLIP, FLIGHT, FLIP)
+#: the template's option flags: the Stribeck curve, the lip flip model, a sloped glass and the
+#: arm's normal spring and damper (each false folds away terms that are zero)
+_OPTIONS = ("STRIBECK", "LIP_FLIP", "GLASS_SLOPE", "ARM_Y_SPRING", "ARM_Y_DAMPER")
 
 
 @functools.lru_cache(maxsize=None)
-def _segment_maker(mode: int, drive: str, stribeck: bool, lip_flip: bool):
+def _segment_maker(mode: int, drive: str, options: tuple):
     """``make(k, drv_at)`` of the hot loop folded for ``mode``, ``drive`` ("table", "servo" or
-    "ideal"), the Stribeck curve and the lip flip model (compiled once per process)."""
+    "ideal") and ``options`` (the names of the option flags that are true; compiled once per process)."""
     flags = {"MODE_STICK": mode == STICK, "MODE_SLIP": mode == SLIP, "MODE_FLIGHT": mode == FLIGHT,
-             "MODE_FLIP": mode == FLIP, "DRIVE_TABLE": drive == "table", "DRIVE_SERVO": drive == "servo",
-             "STRIBECK": stribeck, "LIP_FLIP": lip_flip}
-    name = f"<wiper_model.stepper hot loop: {MODE_NAMES[mode]}, {drive} drive, stribeck={stribeck}, flip={lip_flip}>"
+             "MODE_FLIP": mode == FLIP, "DRIVE_TABLE": drive == "table", "DRIVE_SERVO": drive == "servo"}
+    flags.update({name: name in options for name in _OPTIONS})
+    name = f"<wiper_model.stepper hot loop: {MODE_NAMES[mode]}, {drive} drive, {'+'.join(options) or 'no options'}>"
     return specialise(_SEGMENT_TEMPLATE, flags, name, {"math_exp": math.exp, "math_sqrt": math.sqrt},
                       unroll=True)["make"]
 
@@ -355,7 +388,10 @@ def _segments(c, drv) -> tuple:
          c.mu_s, c.N_lo, c.N_hi, c.m_l, c.c_t, c.tan_f, c.mu_k, c.mu_0 - c.mu_k, c.inv_v_s, _stribeck_cut(c),
          c.l, c.sin_f, c.cos_f, w * w, 2.0 * c.zeta_drive * w)
     drv_at = drv.at if drv is not None else None
-    return tuple(_segment_maker(m, drive, c.stribeck, c.flip)(k, drv_at) for m in _MODES)
+    on = {"STRIBECK": c.stribeck, "LIP_FLIP": c.flip, "GLASS_SLOPE": c.theta_g != 0.0,
+          "ARM_Y_SPRING": c.k_y != 0.0, "ARM_Y_DAMPER": c.c_y != 0.0}
+    options = tuple(name for name in _OPTIONS if on[name])
+    return tuple(_segment_maker(m, drive, options)(k, drv_at) for m in _MODES)
 
 
 class WiperStepper:
