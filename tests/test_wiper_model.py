@@ -199,8 +199,9 @@ def test_communication_step_does_not_change_results_at_same_substep(drive):
 
 
 @pytest.mark.parametrize("kw", [{}, {"drive_model": "ideal", "F0": 2.0}, {"stribeck_ratio": 1.1},
-                                {"drive_model": "ramp", "t_rev_s": 0.01}, {"lip_model": "fixed", "stribeck_ratio": 1.0}],
-                         ids=["servo", "ideal-jumps", "stribeck", "ramp", "fixed-lip-step"])
+                                {"drive_model": "ramp", "t_rev_s": 0.01}, {"lip_model": "fixed", "stribeck_ratio": 1.0},
+                                {"drive_model": "ideal", "F0": 2.0, "theta_G": 0.1, "k_y": 1e3, "c_y": 5.0}],
+                         ids=["servo", "ideal-jumps", "stribeck", "ramp", "fixed-lip-step", "slope-arm-y"])
 def test_inlined_hot_loop_is_bit_identical_to_the_generic_substep(kw):
     """step() inlines _advance/forces/event_margins/powers; stepping substep by substep through the
     generic path (_substep_generic, which also handles switches) must give the same bits."""
@@ -229,6 +230,54 @@ def test_inlined_hot_loop_is_bit_identical_to_the_generic_substep(kw):
         for key in ("energy.input", "energy.dissipated"):
             assert a[key] == pytest.approx(b[key], rel=1e-12, abs=1e-15), (i, key)
     assert fast.n_slip == slow.n_slip > 0
+
+
+@pytest.mark.parametrize("kw", [{}, {"drive_model": "ideal", "F0": 2.0},
+                                {"drive_model": "ramp", "t_rev_s": 0.01, "lip_model": "fixed", "stribeck_ratio": 1.0},
+                                {"drive_model": "ideal", "F0": 2.0, "theta_G": 0.1, "k_y": 1e3, "c_y": 5.0}],
+                         ids=["servo", "ideal-jumps", "ramp-fixed-lip", "slope-arm-y"])
+def test_each_folded_hot_loop_is_its_template_with_the_flags_bound(kw):
+    """The hot loop step() runs (flags folded out, unrolled by two) computes what the template
+    computes with its flags bound at run time, bit for bit, on every call of a run."""
+    from wiper_model import stepper
+
+    st = WiperStepper(WiperParameters(**kw))
+    drive, options, k, drv_at = stepper._loop_config(st._c, st._drive)
+    seen = set()
+
+    def checked(mode, folded):
+        ns = dict(stepper._TEMPLATE_NAMESPACE, **stepper._flags(mode, drive, options))
+        exec(stepper._SEGMENT_TEMPLATE, ns)
+        plain = ns["make"](k, drv_at)
+
+        def segment(*args):
+            a, b = folded(*args), plain(*args)
+            assert repr(a) == repr(b), mode  # repr: every bit of a float (and -0.0 != 0.0)
+            seen.add(mode)
+            return a
+        return segment
+
+    st._segments = tuple(checked(m, f) for m, f in enumerate(st._segments))
+    for i in range(1200):
+        st.step(i * 1e-3, 1e-3, square_command(i * 1e-3, stroke_s=0.3))
+    assert seen >= ({STICK, SLIP, FLIGHT, FLIP} if kw.get("F0") == 2.0 else {STICK, SLIP})
+
+
+def test_the_stribeck_shortcut_gives_the_curve_s_bits():
+    """Above _stribeck_cut the hot loop takes mu = mu_k without the exp: it must be what the curve rounds to."""
+    import random
+
+    from wiper_model.model import friction_coefficient
+    from wiper_model.stepper import _stribeck_cut
+
+    rng = random.Random(3)
+    for _ in range(3000):
+        mu_k = 10 ** rng.uniform(-2, math.log10(1.5))
+        c = coeffs(WiperParameters(mu_k=mu_k, mu_s=2.0, stribeck_ratio=rng.choice([1.0 + 1e-9, rng.uniform(1.0, 1.3)])))
+        cut = _stribeck_cut(c)
+        for f in (1.0 + 1e-15, 1.001, 2.0):
+            v = math.sqrt(cut * f) * c.v_s
+            assert friction_coefficient(c, v) == c.mu_k, (mu_k, c.mu_0, v)
 
 
 def test_import_loads_no_numpy_until_a_numpy_part_is_used():

@@ -15,9 +15,10 @@ the first copy's results in place, so the commit runs only on the way out.  ``S`
 ``a1`` names only after it writes them, and must not leave the loop other than by ``break``.
 
 Nothing else changes: every expression is the template's, in its order, so the result computes the
-same floats bit for bit as the template with the flags bound at run time.  The transformed
-source is registered with :mod:`linecache` under its file name, so tracebacks and profilers
-show its lines.
+same floats bit for bit as the template with the flags bound at run time.  The code keeps the
+template's line numbers (both copies of an unrolled loop) and the template is registered with
+:mod:`linecache` under the code's file name, so tracebacks and profilers show the template's
+lines; :func:`source` gives the transformed source for reading.
 """
 from __future__ import annotations
 
@@ -128,19 +129,23 @@ class _Unroll(ast.NodeTransformer):
         return node
 
 
-def specialise(template: str, flags: dict, filename: str, namespace: dict, unroll: bool = False) -> dict:
-    """Execute ``template`` with ``flags`` folded in (and its loops unrolled by two with ``unroll``)
-    in a copy of ``namespace``; returns that namespace.
-
-    The transformed source (``ast.unparse``, also ``namespace["__source__"]``) is registered in
-    :mod:`linecache` as ``filename``.
-    """
+def _transform(template: str, flags: dict, unroll: bool):
     tree = _fill_empty_bodies(_Fold(flags).visit(ast.parse(template)))
     if unroll:
         tree = _Unroll().visit(tree)
-    source = ast.unparse(ast.fix_missing_locations(tree)) + "\n"
-    linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
+    return ast.fix_missing_locations(tree)
+
+
+def specialise(template: str, flags: dict, filename: str, namespace: dict, unroll: bool = False) -> dict:
+    """Execute ``template`` with ``flags`` folded in (and its loops unrolled by two with ``unroll``)
+    in a copy of ``namespace``; returns that namespace.  ``template`` is registered in
+    :mod:`linecache` as ``filename``, the code's file name."""
+    linecache.cache[filename] = (len(template), None, template.splitlines(True), filename)
     ns = dict(namespace)
-    exec(compile(source, filename, "exec"), ns)
-    ns["__source__"] = source
+    exec(compile(_transform(template, flags, unroll), filename, "exec"), ns)
     return ns
+
+
+def source(template: str, flags: dict, unroll: bool = False) -> str:
+    """The source :func:`specialise` executes (for reading and for tests)."""
+    return ast.unparse(_transform(template, flags, unroll)) + "\n"

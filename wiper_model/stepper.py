@@ -356,16 +356,24 @@ _MODES = (STICK, SLIP, FLIGHT, FLIP)
 _OPTIONS = ("STRIBECK", "LIP_FLIP", "GLASS_SLOPE", "ARM_Y_SPRING", "ARM_Y_DAMPER")
 
 
-@functools.lru_cache(maxsize=None)
-def _segment_maker(mode: int, drive: str, options: tuple):
-    """``make(k, drv_at)`` of the hot loop folded for ``mode``, ``drive`` ("table", "servo" or
-    "ideal") and ``options`` (the names of the option flags that are true; compiled once per process)."""
+def _flags(mode: int, drive: str, options: tuple) -> dict:
+    """The template's flags for ``mode``, ``drive`` ("table", "servo" or "ideal") and ``options``
+    (the names of the :data:`_OPTIONS` that are true)."""
     flags = {"MODE_STICK": mode == STICK, "MODE_SLIP": mode == SLIP, "MODE_FLIGHT": mode == FLIGHT,
              "MODE_FLIP": mode == FLIP, "DRIVE_TABLE": drive == "table", "DRIVE_SERVO": drive == "servo"}
     flags.update({name: name in options for name in _OPTIONS})
+    return flags
+
+
+#: what the template's ``make`` needs besides its coefficients
+_TEMPLATE_NAMESPACE = {"math_exp": math.exp, "math_sqrt": math.sqrt}
+
+
+@functools.lru_cache(maxsize=None)
+def _segment_maker(mode: int, drive: str, options: tuple):
+    """``make(k, drv_at)`` of the hot loop folded for :func:`_flags` (compiled once per process)."""
     name = f"<wiper_model.stepper hot loop: {MODE_NAMES[mode]}, {drive} drive, {'+'.join(options) or 'no options'}>"
-    return specialise(_SEGMENT_TEMPLATE, flags, name, {"math_exp": math.exp, "math_sqrt": math.sqrt},
-                      unroll=True)["make"]
+    return specialise(_SEGMENT_TEMPLATE, _flags(mode, drive, options), name, _TEMPLATE_NAMESPACE, unroll=True)["make"]
 
 
 def _stribeck_cut(c) -> float:
@@ -380,17 +388,23 @@ def _stribeck_cut(c) -> float:
     return math.log(8.0 * dmu / math.ulp(c.mu_k))
 
 
-def _segments(c, drv) -> tuple:
-    """The hot loop of each mode (indexed by mode) bound to coefficients ``c`` and drive ``drv``."""
+def _loop_config(c, drv) -> tuple:
+    """``(drive, options, k, drv_at)``: the hot loop's variant and its ``make`` arguments for
+    coefficients ``c`` and drive ``drv``."""
     drive = "table" if drv is not None else "servo" if c.servo else "ideal"
+    on = {"STRIBECK": c.stribeck, "LIP_FLIP": c.flip, "GLASS_SLOPE": c.theta_g != 0.0,
+          "ARM_Y_SPRING": c.k_y != 0.0, "ARM_Y_DAMPER": c.c_y != 0.0}
+    options = tuple(name for name in _OPTIONS if on[name])
     w = c.w_drive
     k = (c.m_x, c.m_y, c.k_x, c.c_x, c.k_t, c.k_n, c.c_n, c.k_y, c.c_y, c.tan_h, c.theta_g, c.F_x0, c.F_y0,
          c.mu_s, c.N_lo, c.N_hi, c.m_l, c.c_t, c.tan_f, c.mu_k, c.mu_0 - c.mu_k, c.inv_v_s, _stribeck_cut(c),
          c.l, c.sin_f, c.cos_f, w * w, 2.0 * c.zeta_drive * w)
-    drv_at = drv.at if drv is not None else None
-    on = {"STRIBECK": c.stribeck, "LIP_FLIP": c.flip, "GLASS_SLOPE": c.theta_g != 0.0,
-          "ARM_Y_SPRING": c.k_y != 0.0, "ARM_Y_DAMPER": c.c_y != 0.0}
-    options = tuple(name for name in _OPTIONS if on[name])
+    return drive, options, k, drv.at if drv is not None else None
+
+
+def _segments(c, drv) -> tuple:
+    """The hot loop of each mode (indexed by mode) bound to coefficients ``c`` and drive ``drv``."""
+    drive, options, k, drv_at = _loop_config(c, drv)
     return tuple(_segment_maker(m, drive, options)(k, drv_at) for m in _MODES)
 
 
