@@ -695,6 +695,10 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
             off = sg * c[L] * c[SIN_F] if flip else 0.0
             held = mode == STICK or mode == FLIP
             switched = False
+            pin_a = pin0
+            pd_a = pd0
+            sum_in = 0.0
+            sum_d = 0.0
             while i < n:
                 x1 = x + h * vx + h2 * ax
                 y1 = y + h * vy + h2 * ay
@@ -783,8 +787,8 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
                     pd1 += c_t * dv * dv
                 if mode == SLIP:
                     pd1 += mu * N1 * abs(vEp)
-                e_in += hh * (pin0 + pin1)
-                e_diss += hh * (pd0 + pd1)
+                sum_in += pin1
+                sum_d += pd1
                 pin0 = pin1
                 pd0 = pd1
                 x = x1
@@ -807,6 +811,8 @@ def run_one(c, kind, dp, ds, h, nsub, n_steps, dt, v0, stroke, tap_n, tap_c, st0
                 if ay1 > ayp or -ay1 > ayp:
                     ayp = abs(ay1)
                 i += 1
+            e_in += h * sum_in + hh * (pin_a - pin0)
+            e_diss += h * sum_d + hh * (pd_a - pd0)
             if not switched:
                 break
             # a substep with a switch: the generic path

@@ -199,7 +199,7 @@ def _check_step(dt, v_cmd):
 _SEGMENT_TEMPLATE = '''
 def make(k, drv_at):
     (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
-     tan_f, mu_k, dmu, ivs, rr_cut, l_lip, sin_f, cos_f, w2, zw2) = k
+     tan_f, mu_k, dmu, ivs, rr_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
     exp, sqrt = math_exp, math_sqrt
 
     def segment(st, i, n, h, t0, v_cmd, s_, sg, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0):
@@ -207,6 +207,8 @@ def make(k, drv_at):
         hh = 0.5 * h
         x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
         off = sg * l_lip * sin_f if LIP_FLIP else 0.0
+        # the energy accounts' trapezoids: the sums of the substeps' end powers, formed at the end
+        pin_a, pd_a, sum_in, sum_d = pin0, pd0, 0.0, 0.0
         if DRIVE_SERVO:
             wv = w2 * (v_cmd - vB)  # the jerk's velocity term at the substep's start
         elif not DRIVE_TABLE:
@@ -250,7 +252,7 @@ def make(k, drv_at):
                 Nr = Ns + c_n * ddf
                 N1 = 0.0 if dflip <= 0.0 or Nr < 0.0 else Nr
             else:
-                Ns = k_n * -u
+                Ns = nk_n * u  # k_n * -u
                 Nr = Ns - c_n * du
                 N1 = 0.0 if MODE_FLIGHT or u >= 0.0 or Nr < 0.0 else Nr
             Nc1 = Nr if Nr < Ns else Ns
@@ -333,9 +335,9 @@ def make(k, drv_at):
                     pd1 -= (N1 - Ns) * du
                 pd1 += c_t * dv * dv
             if MODE_SLIP:
-                pd1 += mu * N1 * abs(vEp)
-            e_in += hh * (pin0 + pin1)
-            e_diss += hh * (pd0 + pd1)
+                pd1 += mu * N1 * (vEp if vEp > 0.0 else -vEp)  # abs(vEp), without the call
+            sum_in += pin1
+            sum_d += pd1
             if ax1 > axp or -ax1 > axp:
                 axp = abs(ax1)
             if ay1 > ayp or -ay1 > ayp:
@@ -345,6 +347,9 @@ def make(k, drv_at):
             x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE, N, P, Nc, pin0, pd0 = (
                 x1, vx1, y1, vy1, xE1, vE1, xB1, vB1, aB1, ax1, ay1, aE1, N1, P1, Nc1, pin1, pd1)
             i += 1
+        # sum over the substeps of h/2 (p0 + p1) = h (sum of the end powers) + h/2 (first p0 - last p1)
+        e_in += h * sum_in + hh * (pin_a - pin0)
+        e_diss += h * sum_d + hh * (pd_a - pd0)
         return i, (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0
 
     return segment
@@ -398,7 +403,7 @@ def _loop_config(c, drv) -> tuple:
     w = c.w_drive
     k = (c.m_x, c.m_y, c.k_x, c.c_x, c.k_t, c.k_n, c.c_n, c.k_y, c.c_y, c.tan_h, c.theta_g, c.F_x0, c.F_y0,
          c.mu_s, c.N_lo, c.N_hi, c.m_l, c.c_t, c.tan_f, c.mu_k, c.mu_0 - c.mu_k, c.inv_v_s, _stribeck_cut(c),
-         c.l, c.sin_f, c.cos_f, w * w, 2.0 * c.zeta_drive * w)
+         c.l, c.sin_f, c.cos_f, w * w, 2.0 * c.zeta_drive * w, -c.k_n)
     return drive, options, k, drv.at if drv is not None else None
 
 
