@@ -178,19 +178,19 @@ def powers(c: Coeffs, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB, N, P):
 def stored_energy(c: Coeffs, mode, sg, x, vx, y, vy, xE, vE, xB):
     """Kinetic plus elastic energy (J): masses, arm spring, lip spring (not in FLIP), arm
     normal spring and the normal contact spring while in contact."""
-    tg = c.theta_g
+    m_x, m_y, k_x, _, k_t, k_n, _, k_y, _, th, tg = c[:11]
     u = y - tg * x
-    e = x + u * c.tan_h - xB
-    E = 0.5 * (c.m_x * vx * vx + c.m_y * vy * vy + c.m_l * vE * vE + c.k_x * e * e + c.k_y * u * u)
+    e = x + u * th - xB
+    E = 0.5 * (m_x * vx * vx + m_y * vy * vy + c.m_l * vE * vE + k_x * e * e + k_y * u * u)
     d = -u
     if mode == FLIP:
         sphi = (x - xE) / c.l
         d += c.l * (math.sqrt(max(0.0, 1.0 - sphi * sphi)) - c.cos_f)
     else:
         q = x - lean_offset(c, sg) - xE
-        E += 0.5 * c.k_t * q * q
+        E += 0.5 * k_t * q * q
     if mode != FLIGHT and d > 0.0:
-        E += 0.5 * c.k_n * d * d
+        E += 0.5 * k_n * d * d
     return E
 
 

@@ -116,18 +116,20 @@ def _advance(c, disc, st, h, v_cmd, drv, t1):
     mode, s, sg = disc
     x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
     h2 = 0.5 * h * h
+    hh = 0.5 * h
     x1 = x + h * vx + h2 * ax
     y1 = y + h * vy + h2 * ay
-    if mode == STICK or mode == FLIP:
+    vxp = vx + h * ax
+    vyp = vy + h * ay
+    held = mode == STICK or mode == FLIP
+    if held:
         xE1, vEp = xE, 0.0
     else:
         xE1, vEp = xE + h * vE + h2 * aE, vE + h * aE
     xB1, vB1, aB1 = _base(c, drv, v_cmd, xB, vB, aB, h, t1)
-    pred = (x1, vx + h * ax, y1, vy + h * ay, xE1, vEp, xB1, vB1)
-    ax1, ay1, aE1, N1, P1, Nc1 = forces(c, mode, s, sg, *pred)
-    vE1 = 0.0 if mode == STICK or mode == FLIP else vE + 0.5 * h * (aE + aE1)
-    return ((x1, vx + 0.5 * h * (ax + ax1), y1, vy + 0.5 * h * (ay + ay1), xE1, vE1, xB1, vB1, aB1,
-             ax1, ay1, aE1), N1, P1, Nc1, pred)
+    ax1, ay1, aE1, N1, P1, Nc1 = forces(c, mode, s, sg, x1, vxp, y1, vyp, xE1, vEp, xB1, vB1)
+    return ((x1, vx + hh * (ax + ax1), y1, vy + hh * (ay + ay1), xE1, 0.0 if held else vE + hh * (aE + aE1),
+             xB1, vB1, aB1, ax1, ay1, aE1), N1, P1, Nc1, (x1, vxp, y1, vyp, xE1, vEp, xB1, vB1))
 
 
 def _margins(c, disc, st, N, P, Nc):
@@ -209,6 +211,7 @@ def make(k, drv_at):
         off = sg * l_lip * sin_f if LIP_FLIP else 0.0
         # the energy accounts' trapezoids: the sums of the substeps' end powers, formed at the end
         pin_a, pd_a, sum_in, sum_d = pin0, pd0, 0.0, 0.0
+        trial = None
         if DRIVE_SERVO:
             wv = w2 * (v_cmd - vB)  # the jerk's velocity term at the substep's start
         elif not DRIVE_TABLE:
@@ -307,19 +310,20 @@ def make(k, drv_at):
                 vE1 = vE + hh * (aE + aE1)
             # the mode's margins at the substep's end (model.event_margins)
             if MODE_STICK:
-                if not (Nc1 - N_lo > 0.0 and mu_s * N1 - abs(P1) > 0.0
-                        and (not LIP_FLIP or sg * P1 + N1 * tan_f > 0.0)):
-                    break
+                ok = (Nc1 - N_lo > 0.0 and mu_s * N1 - abs(P1) > 0.0
+                      and (not LIP_FLIP or sg * P1 + N1 * tan_f > 0.0))
             elif MODE_SLIP:
-                if not (Nc1 - N_lo > 0.0 and s_ * vE1 > 0.0):
-                    break
+                ok = Nc1 - N_lo > 0.0 and s_ * vE1 > 0.0
             elif MODE_FLIP:
                 rr = sg * (x1 - xE1) / l_lip
-                if not (Nc1 - N_lo > 0.0 and rr + sin_f > 0.0 and sin_f - rr > 0.0):
-                    break
-            elif not N_hi - Nc1 > 0.0:
-                break
+                ok = Nc1 - N_lo > 0.0 and rr + sin_f > 0.0 and sin_f - rr > 0.0
+            else:
+                ok = N_hi - Nc1 > 0.0
             vy1 = vy + hh * (ay + ay1)
+            if not ok:  # a switch: the generic path takes the substep, from this trial (= _advance's)
+                trial = ((x1, vx1, y1, vy1, xE1, vE1, xB1, vB1, aB1, ax1, ay1, aE1), N1, P1, Nc1,
+                         (x1, vxp, y1, vyp, xE1, vEp, xB1, vB1))
+                break
             # input and dissipated power where the forces were evaluated (model.powers at the
             # predicted state: the end positions, the predicted velocities)
             pin1 = -Fa * vB1 - F_x0 * vxp - F_y0 * vyp
@@ -350,7 +354,7 @@ def make(k, drv_at):
         # sum over the substeps of h/2 (p0 + p1) = h (sum of the end powers) + h/2 (first p0 - last p1)
         e_in += h * sum_in + hh * (pin_a - pin0)
         e_diss += h * sum_d + hh * (pd_a - pd0)
-        return i, (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0
+        return i, (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0, trial
 
     return segment
 '''
@@ -430,7 +434,8 @@ class WiperStepper:
         self._hmax = params.substep_s
         self._drive = drive_for(params)
         self._segments = _segments(self._c, self._drive)
-        self._dt = self._n = None  # the last step's dt and its number of substeps
+        self._ideal = self._drive is None and not self._c.servo
+        self._dt = self._n = self._h = None  # the last step's dt, its number of substeps and their size
         self.reset()
 
     # -- state ------------------------------------------------------------------------
@@ -471,9 +476,10 @@ class WiperStepper:
 
     def set_state(self, state) -> None:
         """Restore a state returned by :meth:`get_state`."""
-        (self.t, st, self.mode, self.s, self.sg, self.N, self.P, self.Nc, self.n_slip,
+        (self.t, st, mode, self.s, self.sg, self.N, self.P, self.Nc, self.n_slip,
          self.n_jump, self.t_first_jump, self.ax_peak, self.ay_peak, self.e_in, self.e_diss,
          self.e_release, self._e0, drive, pw) = state
+        self.mode = int(mode)  # (an int, as the outputs and the hot loops' index need)
         self._st = tuple(float(v) for v in st)
         self._pw = (float(pw[0]), float(pw[1]))
         if self._drive is not None:
@@ -509,15 +515,15 @@ class WiperStepper:
         if not (type(dt) is float and 0.0 < dt < _INF and type(v_cmd) is float and -_INF < v_cmd < _INF):
             _check_step(dt, v_cmd)  # the plain-float case above is the common one; this raises or passes
         if dt != self._dt:
-            self._dt, self._n = dt, max(1, math.ceil(dt / self._hmax - 1e-9))
-        n = self._n
-        h = dt / n
+            n = max(1, math.ceil(dt / self._hmax - 1e-9))
+            self._dt, self._n, self._h = dt, n, dt / n
+        n, h = self._n, self._h
         drv = self._drive
         st = self._st
         N, P, Nc = self.N, self.P, self.Nc
         if drv is not None:
             drv.begin(t, v_cmd)
-        elif not self._c.servo and st[7] != v_cmd:
+        elif self._ideal and st[7] != v_cmd:
             # ideal drive: the base velocity jumps with the command; refresh the accelerations.
             x, vx, y, vy, xE, vE, xB, _, aB, _, _, _ = st
             ax, ay, aE, N, P, Nc = forces(self._c, self.mode, self.s, self.sg, x, vx, y, vy, xE, vE, xB, v_cmd)
@@ -532,14 +538,14 @@ class WiperStepper:
         i = 0
         while True:
             # the hot loop of the current mode, up to the step's end or a substep with a switch
-            i, st, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0 = segments[self.mode](
+            i, st, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0, trial = segments[self.mode](
                 st, i, n, h, t, v_cmd, self.s, self.sg, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0)
             if i == n:
                 break
             # a substep with a switch: the generic path
             self.N, self.P, self.Nc = N, P, Nc
             self.e_in, self.e_diss = e_in, e_diss
-            st = self._substep_generic(st, t + i * h, h, v_cmd, pin0, pd0)
+            st = self._substep_generic(st, t + i * h, h, v_cmd, pin0, pd0, trial)
             N, P, Nc = self.N, self.P, self.Nc
             e_in, e_diss = self.e_in, self.e_diss
             pin0, pd0 = self._pw
@@ -559,9 +565,10 @@ class WiperStepper:
             drv.end(t + dt)
         self.t = t + dt
 
-    def _substep_generic(self, st, t, h, v_cmd, pin0, pd0):
+    def _substep_generic(self, st, t, h, v_cmd, pin0, pd0, trial=None):
         """One substep on the generic path: locate and apply every switch inside it.
 
+        ``trial``: ``_advance`` over the whole substep if the caller has it (the hot loop's).
         Returns the state at the substep's end; its contact forces are in ``self.N, P, Nc`` and
         its powers in ``self._pw``."""
         c = self._c
@@ -569,7 +576,8 @@ class WiperStepper:
         remaining = h
         for _ in range(MAX_EVENTS_PER_SUBSTEP):
             disc = (self.mode, self.s, self.sg)
-            end = _advance(c, disc, st, remaining, v_cmd, drv, t + remaining)
+            end = trial or _advance(c, disc, st, remaining, v_cmd, drv, t + remaining)
+            trial = None
             st1, N1, P1, Nc1, pred = end
             g1 = _margins(c, disc, st1, N1, P1, Nc1)
             g0 = None
@@ -613,7 +621,7 @@ class WiperStepper:
         x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = self._st
         c, P, mode, sg = self._c, self.P, self.mode, self.sg
         theta_a, delta_c, e = diagnostics(self.params, x, y, xB, P)
-        return (x, y, vx, vy, ax, ay, theta_a, delta_c, e, self.N, P, int(mode), xE, self.n_slip,
+        return (x, y, vx, vy, ax, ay, theta_a, delta_c, e, self.N, P, mode, xE, self.n_slip,
                 self.n_jump, xB, vB, aB, self.ax_peak, self.ay_peak, vE, lip_angle(c, mode, sg, x, xE),
                 stored_energy(c, mode, sg, x, vx, y, vy, xE, vE, xB), self.e_in, self.e_diss)
 
