@@ -253,12 +253,17 @@ def make(k, drv_at):
                 Ns = k_n * dflip
                 ddf = -du - tphi * vxp
                 Nr = Ns + c_n * ddf
-                N1 = 0.0 if dflip <= 0.0 or Nr < 0.0 else Nr
             else:
                 Ns = nk_n * u  # k_n * -u
                 Nr = Ns - c_n * du
-                N1 = 0.0 if MODE_FLIGHT or u >= 0.0 or Nr < 0.0 else Nr
             Nc1 = Nr if Nr < Ns else Ns
+            # The contact force N1 is max(0, Nr) in contact (0 where d <= 0).  Wherever no margin
+            # fires it is Nr: every margin of a contact mode first needs Nc1 = min(Nr, Ns) > N_lo > 0,
+            # so d > 0 and Nr > 0.  The loop clips it only in the trial a switching substep hands on.
+            if MODE_FLIGHT:
+                N1 = 0.0
+            else:
+                N1 = Nr
             de = vxp + du * th - vB1
             Fa = k_x * (x1 + u * th - xB1) + c_x * de
             if MODE_FLIP:
@@ -320,9 +325,18 @@ def make(k, drv_at):
             else:
                 ok = N_hi - Nc1 > 0.0
             vy1 = vy + hh * (ay + ay1)
-            if not ok:  # a switch: the generic path takes the substep, from this trial (= _advance's)
-                trial = ((x1, vx1, y1, vy1, xE1, vE1, xB1, vB1, aB1, ax1, ay1, aE1), N1, P1, Nc1,
-                         (x1, vxp, y1, vyp, xE1, vEp, xB1, vB1))
+            if not ok:
+                # a switch: the generic path takes the substep, from this trial (= _advance's) unless
+                # the contact force had to be clipped (then the generic path integrates it again)
+                if MODE_FLIP:
+                    clipped = dflip <= 0.0 or Nr < 0.0
+                elif MODE_FLIGHT:
+                    clipped = False
+                else:
+                    clipped = u >= 0.0 or Nr < 0.0
+                if not clipped:
+                    trial = ((x1, vx1, y1, vy1, xE1, vE1, xB1, vB1, aB1, ax1, ay1, aE1), N1, P1, Nc1,
+                             (x1, vxp, y1, vyp, xE1, vEp, xB1, vB1))
                 break
             # input and dissipated power where the forces were evaluated (model.powers at the
             # predicted state: the end positions, the predicted velocities)
@@ -331,11 +345,11 @@ def make(k, drv_at):
                 pd1 = c_x * de * de + c_y * vyp * vyp
             else:  # + 0.0 exactly
                 pd1 = c_x * de * de
+            # the contact damper's power where d > 0, as everywhere here but in flight (above)
             if MODE_FLIP:
-                if dflip > 0.0:
-                    pd1 += (N1 - Ns) * ddf
+                pd1 += (N1 - Ns) * ddf
             else:
-                if not MODE_FLIGHT and u < 0.0:
+                if not MODE_FLIGHT:
                     pd1 -= (N1 - Ns) * du
                 pd1 += c_t * dv * dv
             if MODE_SLIP:
@@ -413,6 +427,8 @@ def _loop_config(c, drv) -> tuple:
 
 def _segments(c, drv) -> tuple:
     """The hot loop of each mode (indexed by mode) bound to coefficients ``c`` and drive ``drv``."""
+    if not c.N_lo > 0.0:  # (the hot loops rely on it; WiperParameters' ranges make it so)
+        raise ValueError(f"N_lo = {c.N_lo!r} is not allowed: the hot loop needs a lift-off threshold > 0")
     drive, options, k, drv_at = _loop_config(c, drv)
     return tuple(_segment_maker(m, drive, options)(k, drv_at) for m in _MODES)
 
