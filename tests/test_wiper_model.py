@@ -275,8 +275,7 @@ def test_the_stribeck_shortcut_gives_the_curve_s_bits():
         mu_k = 10 ** rng.uniform(-2, math.log10(1.5))
         c = coeffs(WiperParameters(mu_k=mu_k, mu_s=2.0, stribeck_ratio=rng.choice([1.0 + 1e-9, rng.uniform(1.0, 1.3)])))
         cut = _stribeck_cut(c)
-        for f in (1.0 + 1e-15, 1.001, 2.0):
-            v = math.sqrt(cut * f) * c.v_s
+        for v in (cut * (1.0 + 1e-15), cut * 1.001, cut * 2.0):
             assert friction_coefficient(c, v) == c.mu_k, (mu_k, c.mu_0, v)
 
 

@@ -201,7 +201,7 @@ def _check_step(dt, v_cmd):
 _SEGMENT_TEMPLATE = '''
 def make(k, drv_at):
     (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
-     tan_f, mu_k, dmu, ivs, rr_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
+     tan_f, mu_k, dmu, ivs, v_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
     exp, sqrt = math_exp, math_sqrt
 
     def segment(st, i, n, h, t0, v_cmd, s_, sg, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0):
@@ -281,9 +281,11 @@ def make(k, drv_at):
                 aE1 = 0.0
             elif MODE_SLIP:
                 if STRIBECK:
-                    r = vEp * ivs
-                    rr = r * r
-                    mu = mu_k if rr > rr_cut else mu_k + dmu * exp(-rr)
+                    if vEp > v_cut or vEp < -v_cut:
+                        mu = mu_k  # what the curve rounds to there (_stribeck_cut)
+                    else:
+                        r = vEp * ivs
+                        mu = mu_k + dmu * exp(-r * r)
                 else:
                     mu = mu_k
                 aE1 = (P1 - s_ * mu * N1) / m_l
@@ -400,15 +402,15 @@ def _segment_maker(mode: int, drive: str, options: tuple):
 
 
 def _stribeck_cut(c) -> float:
-    """``(v/v_s)^2`` above which ``mu_k + (mu_0 - mu_k) exp(-(v/v_s)^2)`` rounds to ``mu_k`` exactly.
+    """The slip speed above which ``mu_k + (mu_0 - mu_k) exp(-(v/v_s)^2)`` rounds to ``mu_k`` exactly.
 
     There the Stribeck term is below an eighth of an ulp of ``mu_k`` (with the rounding of exp, the
-    product and the log, below half the spacing of the floats next to ``mu_k``), so the hot loop
-    may skip the exp and get the same bits (a slip faster than about 6 ``v_s``)."""
+    product, the log and the square root, below half the spacing of the floats next to ``mu_k``),
+    so the hot loop may skip the exp and get the same bits (a slip faster than about 6 ``v_s``)."""
     dmu = abs(c.mu_0 - c.mu_k)
     if not c.mu_k > 0.0 or dmu == 0.0:
         return math.inf
-    return math.log(8.0 * dmu / math.ulp(c.mu_k))
+    return math.sqrt(math.log(8.0 * dmu / math.ulp(c.mu_k))) * c.v_s * (1.0 + 1e-9)
 
 
 def _loop_config(c, drv) -> tuple:
