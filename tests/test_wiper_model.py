@@ -257,7 +257,7 @@ def test_each_folded_hot_loop_is_its_template_with_the_flags_bound(kw):
             return a
         return segment
 
-    st._segments = tuple(checked(m, f) for m, f in enumerate(st._segments))
+    st._segments = {m: checked(m, st._segments[m]) for m in (STICK, SLIP, FLIGHT, FLIP)}
     for i in range(1200):
         st.step(i * 1e-3, 1e-3, square_command(i * 1e-3, stroke_s=0.3))
     assert seen >= ({STICK, SLIP, FLIGHT, FLIP} if kw.get("F0") == 2.0 else {STICK, SLIP})

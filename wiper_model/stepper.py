@@ -197,7 +197,7 @@ def _check_step(dt, v_cmd):
 # wiper_model/_engine_kernel.py ports it line by line).  This is a template: _segment_maker folds
 # the flags (one MODE_* true; the drive: DRIVE_TABLE, DRIVE_SERVO or neither for the ideal drive;
 # the _OPTIONS) out of it with wiper_model._specialise, so a substep runs no mode, drive or
-# option test.  ``make`` binds one stepper's coefficients (``_segments``).
+# option test.  ``make`` binds one stepper's coefficients (:class:`_Segments`).
 _SEGMENT_TEMPLATE = '''
 def make(k, drv_at):
     (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
@@ -427,12 +427,19 @@ def _loop_config(c, drv) -> tuple:
     return drive, options, k, drv.at if drv is not None else None
 
 
-def _segments(c, drv) -> tuple:
-    """The hot loop of each mode (indexed by mode) bound to coefficients ``c`` and drive ``drv``."""
-    if not c.N_lo > 0.0:  # (the hot loops rely on it; WiperParameters' ranges make it so)
-        raise ValueError(f"N_lo = {c.N_lo!r} is not allowed: the hot loop needs a lift-off threshold > 0")
-    drive, options, k, drv_at = _loop_config(c, drv)
-    return tuple(_segment_maker(m, drive, options)(k, drv_at) for m in _MODES)
+class _Segments(dict):
+    """The hot loop of each mode (keyed by mode) bound to coefficients ``c`` and drive ``drv``,
+    each made (and on its first use in the process compiled, ~20 ms) when the mode is first entered."""
+
+    def __init__(self, c, drv):
+        super().__init__()
+        if not c.N_lo > 0.0:  # (the hot loops rely on it; WiperParameters' ranges make it so)
+            raise ValueError(f"N_lo = {c.N_lo!r} is not allowed: the hot loop needs a lift-off threshold > 0")
+        self.drive, self.options, self.k, self.drv_at = _loop_config(c, drv)
+
+    def __missing__(self, mode):
+        seg = self[mode] = _segment_maker(mode, self.drive, self.options)(self.k, self.drv_at)
+        return seg
 
 
 class WiperStepper:
@@ -451,7 +458,7 @@ class WiperStepper:
         self._c = coeffs(params)
         self._hmax = params.substep_s
         self._drive = drive_for(params)
-        self._segments = _segments(self._c, self._drive)
+        self._segments = _Segments(self._c, self._drive)
         self._ideal = self._drive is None and not self._c.servo
         self._dt = self._n = self._h = None  # the last step's dt, its number of substeps and their size
         self.reset()
