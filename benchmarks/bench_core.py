@@ -4,7 +4,10 @@ contact physics against the v1 core, in one process.
 Nominal 20 s run (square command +-0.25 m/s, 1 s strokes), outputs every 1 ms for both.
 Prints wall times, their ratios, the stepper's real-time factor and the accuracy difference.
 The v1 core is read from the git history (``--v1-rev``, the last commit before contact physics
-v2) into a temporary package, so both cores are timed alternately in the same run.
+v2) into a temporary package, so both cores are timed alternately in the same run.  The v2 step
+is the stepper's pure-Python hot loop (wiper_model/stepper.py; the numba engine is not timed
+here); the stepper's first run in a process includes compiling the hot loops of the modes it
+enters (10-20 ms each), the best-of-pairs ratios do not.
 
     python benchmarks/bench_core.py [--t-end 20] [--dt 1e-3] [--v1-rev 72c01a6] [--pairs 5]
 """
