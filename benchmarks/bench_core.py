@@ -1,10 +1,13 @@
 """Benchmark: the fixed-step stepper against the event-driven solve_ivp reference, and the v2
 contact physics against the v1 core, in one process.
 
-Nominal 20 s run (square command +-0.25 m/s, 1 s strokes), outputs every 1 ms for both.
+Nominal 20 s run (the defaults, square command +-0.25 m/s, 1 s strokes), outputs every 1 ms for both.
 Prints wall times, their ratios, the stepper's real-time factor and the accuracy difference.
 The v1 core is read from the git history (``--v1-rev``, the last commit before contact physics
-v2) into a temporary package, so both cores are timed alternately in the same run.
+v2) into a temporary package, so both cores are timed alternately in the same run.  The v2 step
+is the stepper's pure-Python hot loop (wiper_model/stepper.py; the numba engine is not timed
+here); the stepper's first run in a process includes compiling the hot loops of the modes it
+enters (10-20 ms each), the best-of-pairs ratios do not.
 
     python benchmarks/bench_core.py [--t-end 20] [--dt 1e-3] [--v1-rev 72c01a6] [--pairs 5]
 """
@@ -78,8 +81,13 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         v1 = load_v1(args.v1_rev, Path(tmp))
         p1 = v1.WiperParameters()
-        for label, kw in (("servo", {}), ("ideal", {"drive_model": "ideal"})):
-            q2, q1 = p.replace(**kw), p1.replace(**kw)
+        # the drives both cores have; v2 at its defaults (the calibrated fit: lip fixed, the v1 limit of
+        # the attitude) and with the lip's flip, v1 at its defaults with the same drive
+        for label, kw, kw2 in (("servo", {"drive_model": "servo"}, {}),
+                               ("ideal", {"drive_model": "ideal"}, {}),
+                               ("servo, v2 lip flip", {"drive_model": "servo"}, {"lip_model": "flip"}),
+                               ("ideal, v2 lip flip", {"drive_model": "ideal"}, {"lip_model": "flip"})):
+            q2, q1 = p.replace(**kw, **kw2), p1.replace(**kw)
             t2, t1 = [], []
             for _ in range(args.pairs):
                 t2.append(_timed(lambda: simulate(q2, square_command, args.t_end, args.dt))[0])

@@ -18,20 +18,30 @@ continues in the new mode.  Nothing is smoothed.
 
 The energy accounts (``energy.input``, ``energy.dissipated``) integrate the input and
 dissipated powers of :func:`~wiper_model.model.powers` with the trapezoidal rule over every
-substep; the stored energy released where a constraint takes over at a switch (the lip tip
+substep, each power evaluated where the forces are (the substep's end positions with the
+predicted velocities ``v + h a``): the powers of the forces the integrator applies, which also
+reuses the force evaluation's terms.  The balance closes to O(h^2) as at the end state, and 2 to
+2.5 times tighter (tests/test_wiper_contact_v2.py); the contact and friction terms are never
+negative.  The stored energy released where a constraint takes over at a switch (the lip tip
 caught, the lip spring let go at the start of a flip) is booked as dissipated there.
 
-Memory is O(1) per step: the stepper keeps the current state, counters and the
-peak-hold values, and records nothing.
+Memory is O(1) per step: the stepper keeps the current state, counters, the peak-hold values
+and the powers carried into the next substep, and records nothing.
+
+Speed: the hot loop (``_SEGMENT_TEMPLATE``) is one template folded per mode and drive by
+:mod:`wiper_model._specialise` and unrolled by two; a substep with a switch takes the generic
+path (``_substep_generic`` on :func:`~wiper_model.model.forces`), which it matches bit for bit.
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
+from ._specialise import specialise
 from .drive import drive_for
 from .model import (
-    FLIGHT, FLIP, SLIP, STICK, coeffs, diagnostics, drive_jerk, equilibrium, event_margins, forces,
+    FLIGHT, FLIP, MODE_NAMES, SLIP, STICK, coeffs, diagnostics, drive_jerk, equilibrium, event_margins, forces,
     lean_offset, lip_angle, powers, stored_energy, switch_mode,
 )
 
@@ -42,6 +52,7 @@ EVENT_TOL_S = 1e-10
 #: More switches than this inside one substep is an accumulation the model does not resolve:
 #: the step is refused (StepError) rather than finished in a wrong mode.
 MAX_EVENTS_PER_SUBSTEP = 64
+_INF = math.inf
 
 
 class StepError(ValueError):
@@ -83,6 +94,7 @@ OUTPUT_SPECS: tuple[OutputSpec, ...] = (
     OutputSpec("energy.input", "J", "Real", "cumulative work of the drive and the preloads since reset"),
     OutputSpec("energy.dissipated", "J", "Real", "cumulative friction, damping and release losses since reset"),
 )
+_OUTPUT_NAMES = tuple(spec.name for spec in OUTPUT_SPECS)
 
 
 def _base(c, drv, v_cmd, xB, vB, aB, h, t1):
@@ -98,21 +110,26 @@ def _base(c, drv, v_cmd, xB, vB, aB, h, t1):
 
 def _advance(c, disc, st, h, v_cmd, drv, t1):
     """One substep of size ``h`` from ``st = (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE)``
-    in the discrete state ``disc = (mode, s, sg)``.  Returns ``(state, N, P, Nc)`` at its end."""
+    in the discrete state ``disc = (mode, s, sg)``.  Returns ``(state, N, P, Nc, pred)`` at its end;
+    ``pred = (x, vx, y, vy, xE, vE, xB, vB)`` is the predicted state the forces were evaluated at
+    (the end positions and the predicted velocities), where the powers are evaluated too."""
     mode, s, sg = disc
     x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
     h2 = 0.5 * h * h
+    hh = 0.5 * h
     x1 = x + h * vx + h2 * ax
     y1 = y + h * vy + h2 * ay
-    if mode == STICK or mode == FLIP:
+    vxp = vx + h * ax
+    vyp = vy + h * ay
+    held = mode == STICK or mode == FLIP
+    if held:
         xE1, vEp = xE, 0.0
     else:
         xE1, vEp = xE + h * vE + h2 * aE, vE + h * aE
     xB1, vB1, aB1 = _base(c, drv, v_cmd, xB, vB, aB, h, t1)
-    ax1, ay1, aE1, N1, P1, Nc1 = forces(c, mode, s, sg, x1, vx + h * ax, y1, vy + h * ay, xE1, vEp, xB1, vB1)
-    vE1 = 0.0 if mode == STICK or mode == FLIP else vE + 0.5 * h * (aE + aE1)
-    return ((x1, vx + 0.5 * h * (ax + ax1), y1, vy + 0.5 * h * (ay + ay1), xE1, vE1, xB1, vB1, aB1,
-             ax1, ay1, aE1), N1, P1, Nc1)
+    ax1, ay1, aE1, N1, P1, Nc1 = forces(c, mode, s, sg, x1, vxp, y1, vyp, xE1, vEp, xB1, vB1)
+    return ((x1, vx + hh * (ax + ax1), y1, vy + hh * (ay + ay1), xE1, 0.0 if held else vE + hh * (aE + aE1),
+             xB1, vB1, aB1, ax1, ay1, aE1), N1, P1, Nc1, (x1, vxp, y1, vyp, xE1, vEp, xB1, vB1))
 
 
 def _margins(c, disc, st, N, P, Nc):
@@ -132,9 +149,11 @@ def _stored(c, disc, st):
     return stored_energy(c, mode, sg, x, vx, y, vy, xE, vE, xB)
 
 
-def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which):
-    """Fraction ``theta`` of the substep where margin ``which`` crosses zero (triggered side)."""
+def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which, end):
+    """Fraction ``theta`` of the substep where margin ``which`` crosses zero (triggered side), and
+    ``_advance`` to it.  ``end`` is ``_advance`` over the whole substep (``theta = 1``)."""
     lo, hi, glo, ghi = 0.0, 1.0, g0, g1
+    at_hi = end
     side = 0
     tol = EVENT_TOL_S / h
     # converged when the bracket is below the time tolerance, or when the triggered end is
@@ -146,10 +165,11 @@ def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which):
         th = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
         if not lo < th < hi:
             th = 0.5 * (lo + hi)
-        st1, N1, P1, Nc1 = _advance(c, disc, st, th * h, v_cmd, drv, t0 + th * h)
+        at = _advance(c, disc, st, th * h, v_cmd, drv, t0 + th * h)
+        st1, N1, P1, Nc1, _ = at
         g = _margins(c, disc, st1, N1, P1, Nc1)[which][0]
         if g <= 0.0:
-            hi, ghi = th, g
+            hi, ghi, at_hi = th, g, at
             if side == -1:
                 glo *= 0.5
             side = -1
@@ -158,7 +178,268 @@ def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which):
             if side == 1:
                 ghi *= 0.5
             side = 1
-    return hi
+    return hi, at_hi
+
+
+def _check_step(dt, v_cmd):
+    """Raise :class:`StepError` unless ``dt`` is a finite number > 0 and ``v_cmd`` a finite number."""
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+        raise StepError(f"dt = {dt!r} is not allowed: must be a finite number > 0 s")
+    if not (isinstance(v_cmd, (int, float)) and math.isfinite(v_cmd)):
+        raise StepError(f"v_cmd = {v_cmd!r} is not allowed: must be a finite number (m/s)")
+
+
+# The hot loop.  ``segment`` runs substeps ``i .. n-1`` of one step (size ``h``, starting at ``t0``)
+# in one mode and returns at the step's end or before the first substep whose end would fire a
+# margin of the mode (the caller takes that substep on the generic path).  It is _advance, forces,
+# event_margins and powers inlined on plain floats, with the same arithmetic in the same order
+# (tests/test_wiper_model.py checks it is bit-identical to the generic path; the numba kernel
+# wiper_model/_engine_kernel.py ports it line by line).  This is a template: _segment_maker folds
+# the flags (one MODE_* true; the drive: DRIVE_TABLE, DRIVE_SERVO or neither for the ideal drive;
+# the _OPTIONS) out of it with wiper_model._specialise, so a substep runs no mode, drive or
+# option test.  ``make`` binds one stepper's coefficients (:class:`_Segments`).
+_SEGMENT_TEMPLATE = '''
+def make(k, drv_at):
+    (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
+     tan_f, mu_k, dmu, ivs, v_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
+    exp, sqrt = math_exp, math_sqrt
+
+    def segment(st, i, n, h, t0, v_cmd, s_, sg, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0):
+        h2 = 0.5 * h * h
+        hh = 0.5 * h
+        x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
+        off = sg * l_lip * sin_f if LIP_FLIP else 0.0
+        # the energy accounts' trapezoids: the sums of the substeps' end powers, formed at the end
+        pin_a, pd_a, sum_in, sum_d = pin0, pd0, 0.0, 0.0
+        trial = None
+        if DRIVE_SERVO:
+            wv = w2 * (v_cmd - vB)  # the jerk's velocity term at the substep's start
+        elif not DRIVE_TABLE:
+            hv = h * v_cmd  # the ideal drive's base displacement per substep
+        while i < n:
+            x1 = x + h * vx + h2 * ax
+            y1 = y + h * vy + h2 * ay
+            if DRIVE_TABLE:
+                xB1, vB1, aB1 = drv_at(t0 + i * h + h)
+            elif DRIVE_SERVO:
+                j0 = wv - zw2 * aB
+                xB1 = xB + h * vB + h2 * aB
+                vB1 = vB + h * aB + h2 * j0
+                wv = w2 * (v_cmd - vB1)
+                aB1 = aB + hh * (j0 + (wv - zw2 * (aB + h * j0)))
+            else:
+                xB1 = xB + hv
+                vB1 = v_cmd
+                aB1 = 0.0
+            vxp = vx + h * ax
+            vyp = vy + h * ay
+            if MODE_STICK or MODE_FLIP:
+                xE1 = xE
+                vEp = 0.0
+            else:
+                xE1 = xE + h * vE + h2 * aE
+                vEp = vE + h * aE
+            if GLASS_SLOPE:
+                u = y1 - tg * x1
+                du = vyp - tg * vxp
+            else:  # flat glass, tg = 0 (the same values but for the sign of an exact zero)
+                u = y1
+                du = vyp
+            if MODE_FLIP:
+                sphi = (x1 - xE1) / l_lip
+                cphi = sqrt(max(0.0, 1.0 - sphi * sphi))
+                tphi = sphi / cphi
+                dflip = -u + l_lip * (cphi - cos_f)
+                Ns = k_n * dflip
+                ddf = -du - tphi * vxp
+                Nr = Ns + c_n * ddf
+            else:
+                Ns = nk_n * u  # k_n * -u
+                Nr = Ns - c_n * du
+            Nc1 = Nr if Nr < Ns else Ns
+            # The contact force N1 is max(0, Nr) in contact (0 where d <= 0).  Wherever no margin
+            # fires it is Nr: every margin of a contact mode first needs Nc1 = min(Nr, Ns) > N_lo > 0,
+            # so d > 0 and Nr > 0.  The loop clips it only in the trial a switching substep hands on.
+            if MODE_FLIGHT:
+                N1 = 0.0
+            else:
+                N1 = Nr
+            de = vxp + du * th - vB1
+            Fa = k_x * (x1 + u * th - xB1) + c_x * de
+            if MODE_FLIP:
+                P1 = -N1 * tphi
+            else:
+                if MODE_STICK:
+                    dv = vxp  # vxp - vEp, vEp = 0.0
+                else:
+                    dv = vxp - vEp
+                if LIP_FLIP:
+                    P1 = k_t * (x1 - off - xE1) + c_t * dv
+                else:  # off = 0.0
+                    P1 = k_t * (x1 - xE1) + c_t * dv
+            if MODE_STICK or MODE_FLIP:
+                aE1 = 0.0
+            elif MODE_SLIP:
+                if STRIBECK:
+                    if vEp > v_cut or vEp < -v_cut:
+                        mu = mu_k  # what the curve rounds to there (_stribeck_cut)
+                    else:
+                        r = vEp * ivs
+                        mu = mu_k + dmu * exp(-r * r)
+                else:
+                    mu = mu_k
+                aE1 = (P1 - s_ * mu * N1) / m_l
+            else:
+                aE1 = P1 / m_l
+            Fth = Fa * th
+            # the arm's normal spring k_y and damper c_y, and the slope terms, only where they are
+            # not zero (dropping a zero term gives the same values but for the sign of an exact zero)
+            if ARM_Y_SPRING:
+                kyu = k_y * u
+            if GLASS_SLOPE and ARM_Y_SPRING:
+                ax1 = (-Fa - F_x0 - P1 + tg * (Fth + kyu - N1)) / m_x
+            elif GLASS_SLOPE:
+                ax1 = (-Fa - F_x0 - P1 + tg * (Fth - N1)) / m_x
+            else:
+                ax1 = (-Fa - F_x0 - P1) / m_x
+            if ARM_Y_SPRING and ARM_Y_DAMPER:
+                ay1 = (-Fth - kyu - c_y * vyp - F_y0 + N1) / m_y
+            elif ARM_Y_SPRING:
+                ay1 = (-Fth - kyu - F_y0 + N1) / m_y
+            elif ARM_Y_DAMPER:
+                ay1 = (-Fth - c_y * vyp - F_y0 + N1) / m_y
+            else:
+                ay1 = (-Fth - F_y0 + N1) / m_y
+            vx1 = vx + hh * (ax + ax1)
+            if MODE_STICK or MODE_FLIP:
+                vE1 = 0.0
+            else:
+                vE1 = vE + hh * (aE + aE1)
+            # the mode's margins at the substep's end (model.event_margins)
+            if MODE_STICK:
+                ok = (Nc1 - N_lo > 0.0 and mu_s * N1 - abs(P1) > 0.0
+                      and (not LIP_FLIP or sg * P1 + N1 * tan_f > 0.0))
+            elif MODE_SLIP:
+                ok = Nc1 - N_lo > 0.0 and s_ * vE1 > 0.0
+            elif MODE_FLIP:
+                rr = sg * (x1 - xE1) / l_lip
+                ok = Nc1 - N_lo > 0.0 and rr + sin_f > 0.0 and sin_f - rr > 0.0
+            else:
+                ok = N_hi - Nc1 > 0.0
+            vy1 = vy + hh * (ay + ay1)
+            if not ok:
+                # a switch: the generic path takes the substep, from this trial (= _advance's) unless
+                # the contact force had to be clipped (then the generic path integrates it again)
+                if MODE_FLIP:
+                    clipped = dflip <= 0.0 or Nr < 0.0
+                elif MODE_FLIGHT:
+                    clipped = False
+                else:
+                    clipped = u >= 0.0 or Nr < 0.0
+                if not clipped:
+                    trial = ((x1, vx1, y1, vy1, xE1, vE1, xB1, vB1, aB1, ax1, ay1, aE1), N1, P1, Nc1,
+                             (x1, vxp, y1, vyp, xE1, vEp, xB1, vB1))
+                break
+            # input and dissipated power where the forces were evaluated (model.powers at the
+            # predicted state: the end positions, the predicted velocities)
+            pin1 = -Fa * vB1 - F_x0 * vxp - F_y0 * vyp
+            if ARM_Y_DAMPER:
+                pd1 = c_x * de * de + c_y * vyp * vyp
+            else:  # + 0.0 exactly
+                pd1 = c_x * de * de
+            # the contact damper's power where d > 0, as everywhere here but in flight (above)
+            if MODE_FLIP:
+                pd1 += (N1 - Ns) * ddf
+            else:
+                if not MODE_FLIGHT:
+                    pd1 -= (N1 - Ns) * du
+                pd1 += c_t * dv * dv
+            if MODE_SLIP:
+                pd1 += mu * N1 * (vEp if vEp > 0.0 else -vEp)  # abs(vEp), without the call
+            sum_in += pin1
+            sum_d += pd1
+            if ax1 > axp or -ax1 > axp:
+                axp = abs(ax1)
+            if ay1 > ayp or -ay1 > ayp:
+                ayp = abs(ay1)
+            # the commit: the substep's end becomes the next one's start (specialise unrolls the
+            # loop by two, swapping these names in the second copy, so this runs only on exit)
+            x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE, N, P, Nc, pin0, pd0 = (
+                x1, vx1, y1, vy1, xE1, vE1, xB1, vB1, aB1, ax1, ay1, aE1, N1, P1, Nc1, pin1, pd1)
+            i += 1
+        # sum over the substeps of h/2 (p0 + p1) = h (sum of the end powers) + h/2 (first p0 - last p1)
+        e_in += h * sum_in + hh * (pin_a - pin0)
+        e_diss += h * sum_d + hh * (pd_a - pd0)
+        return i, (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0, trial
+
+    return segment
+'''
+
+_MODES = (STICK, SLIP, FLIGHT, FLIP)
+#: the template's option flags: the Stribeck curve, the lip flip model, a sloped glass and the
+#: arm's normal spring and damper (each false folds away terms that are zero)
+_OPTIONS = ("STRIBECK", "LIP_FLIP", "GLASS_SLOPE", "ARM_Y_SPRING", "ARM_Y_DAMPER")
+
+
+def _flags(mode: int, drive: str, options: tuple) -> dict:
+    """The template's flags for ``mode``, ``drive`` ("table", "servo" or "ideal") and ``options``
+    (the names of the :data:`_OPTIONS` that are true)."""
+    flags = {"MODE_STICK": mode == STICK, "MODE_SLIP": mode == SLIP, "MODE_FLIGHT": mode == FLIGHT,
+             "MODE_FLIP": mode == FLIP, "DRIVE_TABLE": drive == "table", "DRIVE_SERVO": drive == "servo"}
+    flags.update({name: name in options for name in _OPTIONS})
+    return flags
+
+
+#: what the template's ``make`` needs besides its coefficients
+_TEMPLATE_NAMESPACE = {"math_exp": math.exp, "math_sqrt": math.sqrt}
+
+
+@functools.lru_cache(maxsize=None)
+def _segment_maker(mode: int, drive: str, options: tuple):
+    """``make(k, drv_at)`` of the hot loop folded for :func:`_flags` (compiled once per process)."""
+    name = f"<wiper_model.stepper hot loop: {MODE_NAMES[mode]}, {drive} drive, {'+'.join(options) or 'no options'}>"
+    return specialise(_SEGMENT_TEMPLATE, _flags(mode, drive, options), name, _TEMPLATE_NAMESPACE, unroll=True)["make"]
+
+
+def _stribeck_cut(c) -> float:
+    """The slip speed above which ``mu_k + (mu_0 - mu_k) exp(-(v/v_s)^2)`` rounds to ``mu_k`` exactly.
+
+    There the Stribeck term is below an eighth of an ulp of ``mu_k`` (with the rounding of exp, the
+    product, the log and the square root, below half the spacing of the floats next to ``mu_k``),
+    so the hot loop may skip the exp and get the same bits (a slip faster than about 6 ``v_s``)."""
+    dmu = abs(c.mu_0 - c.mu_k)
+    if not c.mu_k > 0.0 or dmu == 0.0:
+        return math.inf
+    return math.sqrt(math.log(8.0 * dmu / math.ulp(c.mu_k))) * c.v_s * (1.0 + 1e-9)
+
+
+def _loop_config(c, drv) -> tuple:
+    """``(drive, options, k, drv_at)``: the hot loop's variant and its ``make`` arguments for
+    coefficients ``c`` and drive ``drv``."""
+    drive = "table" if drv is not None else "servo" if c.servo else "ideal"
+    on = {"STRIBECK": c.stribeck, "LIP_FLIP": c.flip, "GLASS_SLOPE": c.theta_g != 0.0,
+          "ARM_Y_SPRING": c.k_y != 0.0, "ARM_Y_DAMPER": c.c_y != 0.0}
+    options = tuple(name for name in _OPTIONS if on[name])
+    w = c.w_drive
+    k = (c.m_x, c.m_y, c.k_x, c.c_x, c.k_t, c.k_n, c.c_n, c.k_y, c.c_y, c.tan_h, c.theta_g, c.F_x0, c.F_y0,
+         c.mu_s, c.N_lo, c.N_hi, c.m_l, c.c_t, c.tan_f, c.mu_k, c.mu_0 - c.mu_k, c.inv_v_s, _stribeck_cut(c),
+         c.l, c.sin_f, c.cos_f, w * w, 2.0 * c.zeta_drive * w, -c.k_n)
+    return drive, options, k, drv.at if drv is not None else None
+
+
+class _Segments(dict):
+    """The hot loop of each mode (keyed by mode) bound to coefficients ``c`` and drive ``drv``,
+    each made (and on its first use in the process compiled, ~20 ms) when the mode is first entered."""
+
+    def __init__(self, c, drv):
+        super().__init__()
+        if not c.N_lo > 0.0:  # (the hot loops rely on it; WiperParameters' ranges make it so)
+            raise ValueError(f"N_lo = {c.N_lo!r} is not allowed: the hot loop needs a lift-off threshold > 0")
+        self.drive, self.options, self.k, self.drv_at = _loop_config(c, drv)
+
+    def __missing__(self, mode):
+        seg = self[mode] = _segment_maker(mode, self.drive, self.options)(self.k, self.drv_at)
+        return seg
 
 
 class WiperStepper:
@@ -177,6 +458,9 @@ class WiperStepper:
         self._c = coeffs(params)
         self._hmax = params.substep_s
         self._drive = drive_for(params)
+        self._segments = _Segments(self._c, self._drive)
+        self._ideal = self._drive is None and not self._c.servo
+        self._dt = self._n = self._h = None  # the last step's dt, its number of substeps and their size
         self.reset()
 
     # -- state ------------------------------------------------------------------------
@@ -199,26 +483,30 @@ class WiperStepper:
         self.e_diss = 0.0
         self.e_release = 0.0
         self._e0 = _stored(c, (STICK, 1.0, 1.0), self._st)
-        self._pw = None
+        self._pw = _powers(c, (STICK, 1.0, 1.0), self._st, N, P)
         if self._drive is not None:
             self._drive.reset()
         if self.events is not None:
             self.events.clear()
 
     def get_state(self) -> tuple:
-        """A plain, picklable copy of the whole state (for FMU get/set state and rollback)."""
+        """A plain, picklable copy of the whole state (for FMU get/set state and rollback).
+
+        The last item is ``(p_in, p_d)``, the powers the energy accounts carry into the next
+        substep (evaluated where the last forces were, not a function of the state alone)."""
         drive = self._drive.get_state() if self._drive is not None else None
         return (self.t, self._st, self.mode, self.s, self.sg, self.N, self.P, self.Nc, self.n_slip,
                 self.n_jump, self.t_first_jump, self.ax_peak, self.ay_peak, self.e_in, self.e_diss,
-                self.e_release, self._e0, drive)
+                self.e_release, self._e0, drive, self._pw)
 
     def set_state(self, state) -> None:
         """Restore a state returned by :meth:`get_state`."""
-        (self.t, st, self.mode, self.s, self.sg, self.N, self.P, self.Nc, self.n_slip,
+        (self.t, st, mode, self.s, self.sg, self.N, self.P, self.Nc, self.n_slip,
          self.n_jump, self.t_first_jump, self.ax_peak, self.ay_peak, self.e_in, self.e_diss,
-         self.e_release, self._e0, drive) = state
+         self.e_release, self._e0, drive, pw) = state
+        self.mode = int(mode)  # (an int, as the outputs and the hot loops' index need)
         self._st = tuple(float(v) for v in st)
-        self._pw = None
+        self._pw = (float(pw[0]), float(pw[1]))
         if self._drive is not None:
             self._drive.set_state(drive)
 
@@ -249,165 +537,52 @@ class WiperStepper:
 
     def step(self, t: float, dt: float, v_cmd: float) -> None:
         """Advance from time ``t`` by ``dt`` (s) with the drive command ``v_cmd`` (m/s) held."""
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
-            raise StepError(f"dt = {dt!r} is not allowed: must be a finite number > 0 s")
-        if not (isinstance(v_cmd, (int, float)) and math.isfinite(v_cmd)):
-            raise StepError(f"v_cmd = {v_cmd!r} is not allowed: must be a finite number (m/s)")
-        c = self._c
+        if not (type(dt) is float and 0.0 < dt < _INF and type(v_cmd) is float and -_INF < v_cmd < _INF):
+            _check_step(dt, v_cmd)  # the plain-float case above is the common one; this raises or passes
+        if dt != self._dt:
+            n = max(1, math.ceil(dt / self._hmax - 1e-9))
+            self._dt, self._n, self._h = dt, n, dt / n
+        n, h = self._n, self._h
         drv = self._drive
-        n = max(1, math.ceil(dt / self._hmax - 1e-9))
-        h = dt / n
         st = self._st
+        N, P, Nc = self.N, self.P, self.Nc
         if drv is not None:
             drv.begin(t, v_cmd)
-        elif not c.servo and st[7] != v_cmd:
+        elif self._ideal and st[7] != v_cmd:
             # ideal drive: the base velocity jumps with the command; refresh the accelerations.
             x, vx, y, vy, xE, vE, xB, _, aB, _, _, _ = st
-            ax, ay, aE, self.N, self.P, self.Nc = forces(c, self.mode, self.s, self.sg, x, vx, y, vy,
-                                                          xE, vE, xB, v_cmd)
+            ax, ay, aE, N, P, Nc = forces(self._c, self.mode, self.s, self.sg, x, vx, y, vy, xE, vE, xB, v_cmd)
             st = (x, vx, y, vy, xE, vE, xB, v_cmd, 0.0, ax, ay, aE)
+        if st is self._st:
+            pin0, pd0 = self._pw  # the powers at the step's start, kept from the last step
+        else:  # the refreshed state's
+            pin0, pd0 = _powers(self._c, (self.mode, self.s, self.sg), st, N, P)
         axp, ayp = self.ax_peak, self.ay_peak
         e_in, e_diss = self.e_in, self.e_diss
-        # Hot loop: _advance, forces, powers and event_margins inlined on plain floats (same
-        # arithmetic, same order: tests check it is bit-identical to the generic path); a
-        # substep with a switch takes the generic path.
-        m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0 = c[:13]
-        mu_s, N_lo, N_hi, servo = c.mu_s, c.N_lo, c.N_hi, c.servo
-        m_l, c_t, flip, tan_f = c.m_l, c.c_t, c.flip, c.tan_f
-        mu_k, dmu, ivs, stribeck = c.mu_k, c.mu_0 - c.mu_k, c.inv_v_s, c.stribeck
-        l_lip, sin_f, cos_f = c.l, c.sin_f, c.cos_f
-        exp, sqrt = math.exp, math.sqrt
-        w = c.w_drive
-        w2, zw2 = w * w, 2.0 * c.zeta_drive * w
-        h2 = 0.5 * h * h
-        hh = 0.5 * h
-        x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
-        N, P, Nc = self.N, self.P, self.Nc
-        if self._pw is None or st is not self._st:  # the powers at the step's start (kept from the last step)
-            self._pw = _powers(c, (self.mode, self.s, self.sg), st, N, P)
-        pin0, pd0 = self._pw
+        segments = self._segments
         i = 0
-        while i < n:
-            mode, s_, sg = self.mode, self.s, self.sg
-            off = sg * c.l * c.sin_f if flip else 0.0
-            # the mode's flags as locals (a module constant is a global look-up each time)
-            is_stick, is_slip, is_flight, is_flip = mode == STICK, mode == SLIP, mode == FLIGHT, mode == FLIP
-            held = is_stick or is_flip
-            while i < n:
-                x1 = x + h * vx + h2 * ax
-                y1 = y + h * vy + h2 * ay
-                if drv is not None:
-                    xB1, vB1, aB1 = drv.at(t + i * h + h)
-                elif servo:
-                    j0 = w2 * (v_cmd - vB) - zw2 * aB
-                    xB1 = xB + h * vB + h2 * aB
-                    vB1 = vB + h * aB + h2 * j0
-                    aB1 = aB + hh * (j0 + (w2 * (v_cmd - vB1) - zw2 * (aB + h * j0)))
-                else:
-                    xB1 = xB + h * v_cmd
-                    vB1 = v_cmd
-                    aB1 = 0.0
-                vxp = vx + h * ax
-                vyp = vy + h * ay
-                if held:
-                    xE1, vEp = xE, 0.0
-                else:
-                    xE1, vEp = xE + h * vE + h2 * aE, vE + h * aE
-                u = y1 - tg * x1
-                du = vyp - tg * vxp
-                if is_flip:
-                    sphi = (x1 - xE1) / l_lip
-                    cphi = sqrt(max(0.0, 1.0 - sphi * sphi))
-                    tphi = sphi / cphi
-                    dflip = -u + l_lip * (cphi - cos_f)
-                    Ns = k_n * dflip
-                    Nr = Ns + c_n * (-du - tphi * vxp)
-                    N1 = 0.0 if dflip <= 0.0 or Nr < 0.0 else Nr
-                else:
-                    Ns = k_n * -u
-                    Nr = Ns + c_n * -du
-                    N1 = 0.0 if is_flight or u >= 0.0 or Nr < 0.0 else Nr
-                Nc1 = Nr if Nr < Ns else Ns
-                de = vxp + du * th - vB1
-                Fa = k_x * (x1 + u * th - xB1) + c_x * de
-                if is_flip:
-                    P1 = -N1 * tphi
-                else:
-                    P1 = k_t * (x1 - off - xE1) + c_t * (vxp - vEp)
-                if held:
-                    aE1 = 0.0
-                elif is_slip:
-                    if stribeck:
-                        r = vEp * ivs
-                        aE1 = (P1 - s_ * (mu_k + dmu * exp(-r * r)) * N1) / m_l
-                    else:
-                        aE1 = (P1 - s_ * mu_k * N1) / m_l
-                else:
-                    aE1 = P1 / m_l
-                fy = -Fa * th - k_y * u - c_y * vyp - F_y0 + N1
-                ax1 = (-Fa - F_x0 - P1 + tg * (th * Fa + k_y * u - N1)) / m_x
-                ay1 = fy / m_y
-                vx1 = vx + hh * (ax + ax1)
-                vE1 = 0.0 if held else vE + hh * (aE + aE1)
-                if is_stick:
-                    ok = Nc1 - N_lo > 0.0 and mu_s * N1 - abs(P1) > 0.0 and (not flip or sg * P1 + N1 * tan_f > 0.0)
-                elif is_slip:
-                    ok = Nc1 - N_lo > 0.0 and s_ * vE1 > 0.0
-                elif is_flip:
-                    rr = sg * (x1 - xE1) / l_lip
-                    ok = Nc1 - N_lo > 0.0 and rr + sin_f > 0.0 and sin_f - rr > 0.0
-                else:
-                    ok = N_hi - Nc1 > 0.0
-                if not ok:
-                    break
-                vy1 = vy + hh * (ay + ay1)
-                # input and dissipated power at the substep's end (model.powers, inlined)
-                de = vx1 + (vy1 - tg * vx1) * th - vB1
-                Fa = k_x * (x1 + u * th - xB1) + c_x * de
-                pin1 = -Fa * vB1 - F_x0 * vx1 - F_y0 * vy1
-                pd1 = c_x * de * de + c_y * vy1 * vy1
-                if is_flip:
-                    if dflip > 0.0:
-                        pd1 += (N1 - k_n * dflip) * (-(vy1 - tg * vx1) - tphi * vx1)
-                else:
-                    if not is_flight and u < 0.0:
-                        pd1 += (N1 + k_n * u) * (tg * vx1 - vy1)
-                    dv = vx1 - vE1
-                    pd1 += c_t * dv * dv
-                if is_slip:
-                    if stribeck:
-                        r = vE1 * ivs
-                        pd1 += (mu_k + dmu * exp(-r * r)) * N1 * s_ * vE1
-                    else:
-                        pd1 += mu_k * N1 * s_ * vE1
-                e_in += hh * (pin0 + pin1)
-                e_diss += hh * (pd0 + pd1)
-                pin0, pd0 = pin1, pd1
-                x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = x1, vx1, y1, vy1, xE1, vE1, xB1, vB1, aB1, ax1, ay1, aE1
-                N, P, Nc = N1, P1, Nc1
-                if ax1 > axp or -ax1 > axp:
-                    axp = abs(ax1)
-                if ay1 > ayp or -ay1 > ayp:
-                    ayp = abs(ay1)
-                i += 1
-            else:
+        while True:
+            # the hot loop of the current mode, up to the step's end or a substep with a switch
+            i, st, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0, trial = segments[self.mode](
+                st, i, n, h, t, v_cmd, self.s, self.sg, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0)
+            if i == n:
                 break
             # a substep with a switch: the generic path
             self.N, self.P, self.Nc = N, P, Nc
             self.e_in, self.e_diss = e_in, e_diss
-            st = self._substep_generic((x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), t + i * h, h,
-                                       v_cmd, pin0, pd0)
-            x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = st
+            st = self._substep_generic(st, t + i * h, h, v_cmd, pin0, pd0, trial)
             N, P, Nc = self.N, self.P, self.Nc
             e_in, e_diss = self.e_in, self.e_diss
-            pin0, pd0 = _powers(c, (self.mode, self.s, self.sg), st, N, P)
-            if abs(ax) > axp:
-                axp = abs(ax)
-            if abs(ay) > ayp:
-                ayp = abs(ay)
+            pin0, pd0 = self._pw
+            if abs(st[9]) > axp:
+                axp = abs(st[9])
+            if abs(st[10]) > ayp:
+                ayp = abs(st[10])
             i += 1
+            if i == n:
+                break
         self.N, self.P, self.Nc = N, P, Nc
-        self._st = (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE)
+        self._st = st
         self.ax_peak, self.ay_peak = axp, ayp
         self.e_in, self.e_diss = e_in, e_diss
         self._pw = (pin0, pd0)
@@ -415,37 +590,44 @@ class WiperStepper:
             drv.end(t + dt)
         self.t = t + dt
 
-    def _substep_generic(self, st, t, h, v_cmd, pin0, pd0):
-        """One substep on the generic path: locate and apply every switch inside it."""
+    def _substep_generic(self, st, t, h, v_cmd, pin0, pd0, trial=None):
+        """One substep on the generic path: locate and apply every switch inside it.
+
+        ``trial``: ``_advance`` over the whole substep if the caller has it (the hot loop's).
+        Returns the state at the substep's end; its contact forces are in ``self.N, P, Nc`` and
+        its powers in ``self._pw``."""
         c = self._c
         drv = self._drive
         remaining = h
         for _ in range(MAX_EVENTS_PER_SUBSTEP):
             disc = (self.mode, self.s, self.sg)
-            st1, N1, P1, Nc1 = _advance(c, disc, st, remaining, v_cmd, drv, t + remaining)
+            end = trial or _advance(c, disc, st, remaining, v_cmd, drv, t + remaining)
+            trial = None
+            st1, N1, P1, Nc1, pred = end
             g1 = _margins(c, disc, st1, N1, P1, Nc1)
-            g0 = _margins(c, disc, st, self.N, self.P, self.Nc)
+            g0 = None
             best = None
             for k, (g, _) in enumerate(g1):
                 if g <= 0.0:
-                    th = _locate(c, disc, st, remaining, v_cmd, drv, t, max(g0[k][0], 0.0), g, k)
+                    if g0 is None:
+                        g0 = _margins(c, disc, st, self.N, self.P, self.Nc)
+                    th, at = _locate(c, disc, st, remaining, v_cmd, drv, t, max(g0[k][0], 0.0), g, k, end)
                     if best is None or th < best[0]:
-                        best = (th, k)
+                        best = (th, k, at)
             if best is None:
-                pin1, pd1 = _powers(c, disc, st1, N1, P1)
+                pin1, pd1 = self._pw = _powers(c, disc, pred, N1, P1)
                 self.e_in += 0.5 * remaining * (pin0 + pin1)
                 self.e_diss += 0.5 * remaining * (pd0 + pd1)
                 self.N, self.P, self.Nc = N1, P1, Nc1
                 return st1
-            th, k = best
+            th, k, (st_e, self.N, self.P, self.Nc, pred) = best  # the state at the switch (from _locate)
             hh = th * remaining
-            st_e, self.N, self.P, self.Nc = _advance(c, disc, st, hh, v_cmd, drv, t + hh)
-            pin1, pd1 = _powers(c, disc, st_e, self.N, self.P)
+            pin1, pd1 = _powers(c, disc, pred, self.N, self.P)
             self.e_in += 0.5 * hh * (pin0 + pin1)
             self.e_diss += 0.5 * hh * (pd0 + pd1)
             t += hh
             st = self._switch(st_e, t, k)
-            pin0, pd0 = _powers(c, (self.mode, self.s, self.sg), st, self.N, self.P)
+            pin0, pd0 = self._pw = _powers(c, (self.mode, self.s, self.sg), st, self.N, self.P)
             remaining -= hh
             if remaining <= EVENT_TOL_S:
                 return st
@@ -459,36 +641,15 @@ class WiperStepper:
         st = self._st
         return _stored(self._c, (self.mode, self.s, self.sg), st), self.e_in, self.e_diss
 
+    def output_row(self) -> tuple:
+        """The current outputs in :data:`OUTPUT_SPECS` order (the values :meth:`outputs` names)."""
+        x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = self._st
+        c, P, mode, sg = self._c, self.P, self.mode, self.sg
+        theta_a, delta_c, e = diagnostics(self.params, x, y, xB, P)
+        return (x, y, vx, vy, ax, ay, theta_a, delta_c, e, self.N, P, mode, xE, self.n_slip,
+                self.n_jump, xB, vB, aB, self.ax_peak, self.ay_peak, vE, lip_angle(c, mode, sg, x, xE),
+                stored_energy(c, mode, sg, x, vx, y, vy, xE, vE, xB), self.e_in, self.e_diss)
+
     def outputs(self) -> dict:
         """Current outputs keyed by :data:`OUTPUT_SPECS` names."""
-        x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = self._st
-        P = self.P
-        theta_a, delta_c, e = diagnostics(self.params, x, y, xB, P)
-        stored, e_in, e_diss = self.energy()
-        return {
-            "blade.x": x,
-            "blade.y": y,
-            "blade.vx": vx,
-            "blade.vy": vy,
-            "blade.ax": ax,
-            "blade.ay": ay,
-            "blade.theta_a": theta_a,
-            "blade.delta_c": delta_c,
-            "arm.deflection": e,
-            "contact.N": self.N,
-            "contact.P": P,
-            "contact.mode": int(self.mode),
-            "contact.x_E": xE,
-            "contact.n_slip": self.n_slip,
-            "contact.n_jump": self.n_jump,
-            "drive.x": xB,
-            "drive.v": vB,
-            "drive.a": aB,
-            "blade.ax_peak": self.ax_peak,
-            "blade.ay_peak": self.ay_peak,
-            "contact.v_slip": vE,
-            "contact.lip_angle": lip_angle(self._c, self.mode, self.sg, x, xE),
-            "energy.stored": stored,
-            "energy.input": e_in,
-            "energy.dissipated": e_diss,
-        }
+        return dict(zip(_OUTPUT_NAMES, self.output_row()))
