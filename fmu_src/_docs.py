@@ -259,7 +259,9 @@ explicit scheme (velocity Verlet, one force evaluation per substep). Results do 
 the communication step beyond rounding as long as the substeps are the same: a 1e-3 s step
 matches ten 1e-4 s steps to the core's tolerance (measured: identical to the last bit when
 both split into the same substeps). The core's accuracy is set by
-<code>solver.max_substep</code> (default {{max_substep}} s; see its description).</li>
+<code>solver.max_substep</code> (default {{max_substep}} s; see its description). The first step
+in each contact mode after instantiation takes 10-20 ms longer: the core builds that mode's
+substep loop then, once per instance.</li>
 <li><code>drive.v_cmd</code> is held constant over each step (zero-order hold; no input
 interpolation). Outputs are the values at the end of the step; none depends on the input at the
 same instant (no direct feedthrough): set the command, then step.</li>

@@ -59,11 +59,11 @@ def test_contact_invariants(case):
         assert FLIGHT in seen
 
 
-# The trapezoidal energy accounts close to O(h^2) (next test); 1e-4 of the input needs 5e-5 s
-# (servo) to 2.5e-5 s (also with repeated lift-off); at the default 1e-4 s the error is 5.4e-5 to
-# 2.4e-4 of the input (1.4e-3 with repeated lift-off).
+# The trapezoidal energy accounts close to O(h^2) (next test). At the default 1e-4 s over these 2.2 s
+# the error is 2.4e-6 of the input (defaults), 1.1e-5 (servo), 1.7e-4 (high friction), 5.0e-4 (ideal
+# step) and 1.5e-3 (repeated lift-off); 1e-4 needs 2.5e-5 s (1e-5 s with repeated lift-off).
 @pytest.mark.parametrize("case, h", [("servo", 2.5e-5), ("high-friction", 2.5e-5), ("ideal-step", 2.5e-5),
-                                     ("ideal-liftoff-2N", 1e-5)])
+                                     ("ideal-liftoff-2N", 1e-5), ("defaults", 1e-4)])
 def test_energy_balance_closes(case, h):
     p = WiperParameters(**CASES[case], max_substep_s=h)
     r = simulate(p, square_command, 2.2, 1e-3)
