@@ -675,6 +675,7 @@ def _first_paragraph(runs, claims, cf) -> str:
     counts = {g: sum(1 for r in claims if r["reproduced"] == g) for g in GRADES}
     para = [f"**What this study does not reproduce, with the current defaults** ({_drive_text(p)}, "
             f"blade.lip_model = {p.lip_model}, contact.stribeck_ratio = {p.stribeck_ratio:g}; {b.spec.t_end:g} s runs):"]
+
     def paper_pct(rows):
         return " / ".join(r["paper"].split("(")[-1].rstrip(")") for r in rows)
 
