@@ -291,6 +291,34 @@ def test_each_folded_hot_loop_is_its_template_with_the_flags_bound(kw):
     assert seen >= ({STICK, SLIP, FLIGHT, FLIP} if kw.get("F0") == 2.0 else {STICK, SLIP})
 
 
+@pytest.mark.parametrize("kw", [FLIP_SERVO, {"drive_model": "ideal", "F0": 2.0, "lip_model": "flip"},
+                                {"drive_model": "ramp", "t_rev_s": 0.01, "lip_model": "fixed", "stribeck_ratio": 1.0},
+                                {"drive_model": "ideal", "F0": 2.0, "theta_G": 0.1, "k_y": 1e3, "c_y": 5.0, "lip_model": "flip"}],
+                         ids=["servo-flip", "ideal-jumps-flip", "ramp-fixed-lip", "slope-arm-y-flip"])
+def test_the_lean_margin_is_the_advanced_margin_bit_for_bit(kw, monkeypatch):
+    """step() locates switches on _lean_margin (the margin's terms of forces only): on every trial
+    of a run it must give _advance_margin's margin, every bit."""
+    from wiper_model import stepper
+
+    lean, seen = stepper._lean_margin, set()
+
+    def checked(c, disc, st, h, v_cmd, drv, t0, which):
+        a, b = lean(c, disc, st, h, v_cmd, drv, t0, which), stepper._advance_margin(c, disc, st, h, v_cmd, drv, t0, which)
+        assert a[0] is None and repr(a[1]) == repr(b[1]), (disc, which)
+        seen.add((disc[0], which))
+        return a
+
+    monkeypatch.setattr(stepper, "_lean_margin", checked)
+    st = WiperStepper(WiperParameters(**kw))
+    for i in range(1200):
+        st.step(i * 1e-3, 1e-3, square_command(i * 1e-3, stroke_s=0.3))
+    assert seen >= {(STICK, 1), (SLIP, 1)}, seen  # (mode, margin) of the trials
+    if kw.get("lip_model") == "flip":
+        assert (STICK, 2) in seen and {FLIP} <= {m for m, _ in seen}, seen
+    if kw.get("F0") == 2.0:
+        assert seen >= {(SLIP, 0), (FLIGHT, 0), (FLIP, 0)}, seen
+
+
 def test_the_stribeck_shortcut_gives_the_curve_s_bits():
     """Above _stribeck_cut the hot loop takes mu = mu_k without the exp: it must be what the curve rounds to."""
     import random

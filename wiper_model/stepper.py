@@ -31,6 +31,8 @@ and the powers carried into the next substep, and records nothing.
 Speed: the hot loop (``_SEGMENT_TEMPLATE``) is one template folded per mode and drive by
 :mod:`wiper_model._specialise` and unrolled by two; a substep with a switch takes the generic
 path (``_substep_generic`` on :func:`~wiper_model.model.forces`), which it matches bit for bit.
+There step() locates the switch on the margin alone (``_lean_margin``: the terms of ``forces`` it
+needs), the same bits again.
 """
 from __future__ import annotations
 
@@ -42,7 +44,7 @@ from ._specialise import specialise
 from .drive import drive_for
 from .model import (
     FLIGHT, FLIP, MODE_NAMES, SLIP, STICK, coeffs, diagnostics, drive_jerk, equilibrium, event_margins, forces,
-    lean_offset, lip_angle, powers, stored_energy, switch_mode,
+    friction_coefficient, lean_offset, lip_angle, powers, stored_energy, switch_mode,
 )
 
 __all__ = ["WiperStepper", "OutputSpec", "OUTPUT_SPECS", "EVENT_TOL_S", "StepError", "MAX_EVENTS_PER_SUBSTEP"]
@@ -149,9 +151,60 @@ def _stored(c, disc, st):
     return stored_energy(c, mode, sg, x, vx, y, vy, xE, vE, xB)
 
 
-def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which, end):
+def _advance_margin(c, disc, st, h, v_cmd, drv, t0, which):
+    """``(_advance over h from t0, margin which at its end)``: a trial of :func:`_locate`."""
+    at = _advance(c, disc, st, h, v_cmd, drv, t0 + h)
+    st1, N1, P1, Nc1, _ = at
+    return at, _margins(c, disc, st1, N1, P1, Nc1)[which][0]
+
+
+def _lean_margin(c, disc, st, h, v_cmd, drv, t0, which):
+    """``(None, margin which at the end of _advance over h)``: :func:`_advance_margin`'s margin
+    without the state, from the terms of :func:`~wiper_model.model.forces` the margin needs
+    (the same arithmetic in the same order, so the same bits); they need neither the arm
+    spring nor the drive."""
+    mode, s, sg = disc
+    x, vx, y, vy, xE, vE, _, _, _, ax, ay, aE = st
+    h2 = 0.5 * h * h
+    x1 = x + h * vx + h2 * ax
+    vxp = vx + h * ax
+    if mode == STICK or mode == FLIP:
+        xE1, vEp = xE, 0.0
+    else:
+        xE1, vEp = xE + h * vE + h2 * aE, vE + h * aE
+    if mode == FLIP and which:  # the lip's attitude on either stop
+        r = sg * (x1 - xE1) / c.l
+        return None, (r + c.sin_f if which == 1 else c.sin_f - r)
+    tg = c.theta_g
+    u = (y + h * vy + h2 * ay) - tg * x1
+    d = -u
+    dd = -((vy + h * ay) - tg * vxp)
+    if mode == FLIP:
+        sphi = (x1 - xE1) / c.l
+        cphi = math.sqrt(max(0.0, 1.0 - sphi * sphi))
+        tphi = sphi / cphi
+        d += c.l * (cphi - c.cos_f)
+        dd -= tphi * vxp
+    Ns = c.k_n * d
+    Nr = Ns + c.c_n * dd
+    if which == 0:
+        Nc = Nr if Nr < Ns else Ns
+        return None, (c.N_hi - Nc if mode == FLIGHT else Nc - c.N_lo)
+    N = 0.0 if d <= 0.0 or Nr < 0.0 else Nr  # (FLIGHT has margin 0 only)
+    P = c.k_t * (x1 - lean_offset(c, sg) - xE1) + c.c_t * (vxp - vEp)  # (FLIP has margins 0 to 2 above)
+    if mode == SLIP:  # s vE at the end
+        aE1 = (P - s * friction_coefficient(c, abs(vEp)) * N) / c.m_l
+        return None, s * (vE + 0.5 * h * (aE + aE1))
+    if which == 1:
+        return None, c.mu_s * N - abs(P)
+    return None, sg * P + N * c.tan_f
+
+
+def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which, end, trial=_advance_margin):
     """Fraction ``theta`` of the substep where margin ``which`` crosses zero (triggered side), and
-    ``_advance`` to it.  ``end`` is ``_advance`` over the whole substep (``theta = 1``)."""
+    ``_advance`` to it.  ``end`` is ``_advance`` over the whole substep (``theta = 1``).  ``trial``
+    is :func:`_advance_margin` or :func:`_lean_margin` (the same margins; ``_advance`` to the
+    switch is then made once, at the end)."""
     lo, hi, glo, ghi = 0.0, 1.0, g0, g1
     at_hi = end
     side = 0
@@ -165,9 +218,7 @@ def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which, end):
         th = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
         if not lo < th < hi:
             th = 0.5 * (lo + hi)
-        at = _advance(c, disc, st, th * h, v_cmd, drv, t0 + th * h)
-        st1, N1, P1, Nc1, _ = at
-        g = _margins(c, disc, st1, N1, P1, Nc1)[which][0]
+        at, g = trial(c, disc, st, th * h, v_cmd, drv, t0, which)
         if g <= 0.0:
             hi, ghi, at_hi = th, g, at
             if side == -1:
@@ -178,6 +229,8 @@ def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which, end):
             if side == 1:
                 ghi *= 0.5
             side = 1
+    if at_hi is None:
+        at_hi = _advance(c, disc, st, hi * h, v_cmd, drv, t0 + hi * h)
     return hi, at_hi
 
 
@@ -570,7 +623,7 @@ class WiperStepper:
             # a substep with a switch: the generic path
             self.N, self.P, self.Nc = N, P, Nc
             self.e_in, self.e_diss = e_in, e_diss
-            st = self._substep_generic(st, t + i * h, h, v_cmd, pin0, pd0, trial)
+            st = self._substep_generic(st, t + i * h, h, v_cmd, pin0, pd0, trial, lean=True)
             N, P, Nc = self.N, self.P, self.Nc
             e_in, e_diss = self.e_in, self.e_diss
             pin0, pd0 = self._pw
@@ -590,10 +643,13 @@ class WiperStepper:
             drv.end(t + dt)
         self.t = t + dt
 
-    def _substep_generic(self, st, t, h, v_cmd, pin0, pd0, trial=None):
+    def _substep_generic(self, st, t, h, v_cmd, pin0, pd0, trial=None, lean=False):
         """One substep on the generic path: locate and apply every switch inside it.
 
         ``trial``: ``_advance`` over the whole substep if the caller has it (the hot loop's).
+        ``lean`` (step() sets it): the switches are located on :func:`_lean_margin`; the same bits
+        as without, the plain path on :mod:`~wiper_model.model`'s functions
+        (tests/test_wiper_model.py compares the two).
         Returns the state at the substep's end; its contact forces are in ``self.N, P, Nc`` and
         its powers in ``self._pw``."""
         c = self._c
@@ -611,7 +667,8 @@ class WiperStepper:
                 if g <= 0.0:
                     if g0 is None:
                         g0 = _margins(c, disc, st, self.N, self.P, self.Nc)
-                    th, at = _locate(c, disc, st, remaining, v_cmd, drv, t, max(g0[k][0], 0.0), g, k, end)
+                    th, at = _locate(c, disc, st, remaining, v_cmd, drv, t, max(g0[k][0], 0.0), g, k, end,
+                                     _lean_margin if lean else _advance_margin)
                     if best is None or th < best[0]:
                         best = (th, k, at)
             if best is None:
