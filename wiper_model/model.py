@@ -98,6 +98,14 @@ def lip_angle(c: Coeffs, mode, sg, x, xE) -> float:
     return sg * math.asin(c.sin_f) if c.flip else 0.0
 
 
+def flip_geometry(c: Coeffs, x, xE):
+    """``(l (cos(phi) - cos(theta_F)), tan(phi))`` of the lip in FLIP, ``sin(phi) = (x - xE)/l``:
+    the normal penetration it adds and the slope that turns ``vx`` into its rate."""
+    sphi = (x - xE) / c.l
+    cphi = math.sqrt(max(0.0, 1.0 - sphi * sphi))
+    return c.l * (cphi - c.cos_f), sphi / cphi
+
+
 def forces(c: Coeffs, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB):
     """Accelerations and contact forces at one state: ``(ax, ay, aE, N, P, Nc)``.
 
@@ -116,10 +124,8 @@ def forces(c: Coeffs, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB):
     dd = -du
     tphi = 0.0
     if mode == FLIP:
-        sphi = (x - xE) / c.l
-        cphi = math.sqrt(max(0.0, 1.0 - sphi * sphi))
-        tphi = sphi / cphi
-        d += c.l * (cphi - c.cos_f)
+        gain, tphi = flip_geometry(c, x, xE)
+        d += gain
         dd -= tphi * vx
     Ns = k_n * d
     Nr = Ns + c_n * dd
@@ -161,10 +167,9 @@ def powers(c: Coeffs, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB, N, P):
     if mode != FLIGHT:
         d, dd = -u, -du
         if mode == FLIP:
-            sphi = (x - xE) / c.l
-            cphi = math.sqrt(max(0.0, 1.0 - sphi * sphi))
-            d += c.l * (cphi - c.cos_f)
-            dd -= sphi / cphi * vx
+            gain, tphi = flip_geometry(c, x, xE)
+            d += gain
+            dd -= tphi * vx
         if d > 0.0:
             p_d += (N - c.k_n * d) * dd
     if mode != FLIP:
@@ -184,8 +189,7 @@ def stored_energy(c: Coeffs, mode, sg, x, vx, y, vy, xE, vE, xB):
     E = 0.5 * (m_x * vx * vx + m_y * vy * vy + c.m_l * vE * vE + k_x * e * e + k_y * u * u)
     d = -u
     if mode == FLIP:
-        sphi = (x - xE) / c.l
-        d += c.l * (math.sqrt(max(0.0, 1.0 - sphi * sphi)) - c.cos_f)
+        d += flip_geometry(c, x, xE)[0]
     else:
         q = x - lean_offset(c, sg) - xE
         E += 0.5 * k_t * q * q

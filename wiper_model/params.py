@@ -27,6 +27,9 @@ __all__ = [
 DRIVE_MODELS = ("ideal", "ramp", "scurve", "servo", "linkage")
 LIP_MODELS = ("flip", "fixed")
 
+#: Provenance of the defaults taken from the calibration (PARAMETER_SPECS' sources).
+_CAL = "calibrated: the closest fit to Table 2 (docs/model.md, 'Defaults from the calibration')"
+
 #: The calibration's closest fit to the paper's Table 2 (docs/model.md, "Defaults from the calibration"),
 #: by structured name: the provenance of the defaults that differ from v2's choices. Reproduced by
 #: ``wiper-cosim calibrate --target paper --set drive.model=ramp --set blade.lip_model=fixed --free
@@ -95,9 +98,9 @@ PARAMETER_SPECS: tuple[ParamSpec, ...] = (
     # refused for being on a bound.
     _spec("F0", "arm.F0", "N", 0.1, 100.0, "arm pressure (normal arm load)", "paper: 8.3 N, study 1.3-10.5 N"),
     _spec("mu_k", "contact.mu", "1", 0.01, 1.5, "kinetic friction coefficient of the rubber lip", "paper: 0.30, study 0.11-0.56"),
-    _spec("mu_s", "contact.mu_s", "1", 0.01, 2.0, "static (breakaway) friction coefficient, >= mu_0 = stribeck_ratio mu_k", "calibrated: the closest fit to Table 2 (docs/model.md, 'Defaults from the calibration'): 0.329 (v1 chose 0.36)"),
-    _spec("stribeck_ratio", "contact.stribeck_ratio", "1", 1.0, 3.0, "mu_0/mu_k: friction at zero slip speed over kinetic friction; mu_0 = mu_s makes the break-away continuous, 1 keeps a force step mu_s -> mu_k", "calibrated: the closest fit to Table 2 (docs/model.md, 'Defaults from the calibration'): mu_s/mu_k = 0.329/0.30 (mu_0 = mu_s: no force step at break-away)"),
-    _spec("v_s", "contact.v_s", "m/s", 1e-4, 1.0, "Stribeck velocity", "calibrated: the closest fit to Table 2 (docs/model.md, 'Defaults from the calibration'): 0.0109 m/s (v2 chose 0.02)"),
+    _spec("mu_s", "contact.mu_s", "1", 0.01, 2.0, "static (breakaway) friction coefficient, >= mu_0 = stribeck_ratio mu_k", f"{_CAL}: 0.329 (v1 chose 0.36)"),
+    _spec("stribeck_ratio", "contact.stribeck_ratio", "1", 1.0, 3.0, "mu_0/mu_k: friction at zero slip speed over kinetic friction; mu_0 = mu_s makes the break-away continuous, 1 keeps a force step mu_s -> mu_k", f"{_CAL}: mu_s/mu_k = 0.329/0.30 (mu_0 = mu_s: no force step at break-away)"),
+    _spec("v_s", "contact.v_s", "m/s", 1e-4, 1.0, "Stribeck velocity", f"{_CAL}: 0.0109 m/s (v2 chose 0.02)"),
     _spec("theta_F_deg", "contact.angle", "deg", 1.0, 40.0, "contact angle theta_F: the lip's lean from the glass normal when it lies on its stop (sets the flip geometry and the preloads)", "paper: 16 deg, study 9-18.5 deg"),
     _spec("theta_H_deg", "arm.theta_H", "deg", 1.0, 40.0, "arm head twist angle theta_H", "chosen: 10 deg"),
     _spec("theta_G", "contact.theta_G", "1", -0.5, 0.5, "windshield slope dy/dx along the wiping direction (0 = flat glass)", "chosen: 0"),
@@ -105,7 +108,7 @@ PARAMETER_SPECS: tuple[ParamSpec, ...] = (
     _spec("m_y", "arm.m_y", "kg", 0.01, 5.0, "effective mass normal to the glass", "chosen: 0.20 kg"),
     _spec("m_lip", "blade.m_lip", "kg", 1e-4, 0.05, "effective mass of the sliding lip tip (its own equation in slip and flight)", "chosen: 1 g (lip tip of a 0.5 m blade)"),
     # an undamped lip tip (zeta_lip = 0) would ring for ever while it slides: rubber is lossy
-    _spec("zeta_lip", "blade.zeta_lip", "1", 0.01, 2.0, "damping ratio of the lip tip on its tangential stiffness, c_t = 2 zeta_lip sqrt(k_t m_lip)", "calibrated: the closest fit to Table 2 (docs/model.md, 'Defaults from the calibration'): 0.477 (v2 chose 0.2)"),
+    _spec("zeta_lip", "blade.zeta_lip", "1", 0.01, 2.0, "damping ratio of the lip tip on its tangential stiffness, c_t = 2 zeta_lip sqrt(k_t m_lip)", f"{_CAL}: 0.477 (v2 chose 0.2)"),
     _spec("l_a", "blade.l_a", "m", 1e-4, 0.02, "rubber head length l_a", "chosen: 2 mm"),
     _spec("l_b", "blade.l_b", "m", 1e-4, 0.02, "rubber neck length l_b", "chosen: 2 mm"),
     _spec("l_c", "blade.l_c", "m", 1e-4, 0.02, "rubber lip length l_c", "chosen: 5 mm"),
@@ -113,13 +116,13 @@ PARAMETER_SPECS: tuple[ParamSpec, ...] = (
     _spec("kappa", "blade.kappa", "1", 0.01, 100.0, "stiffness ratio kappa = l^2 k_c / k_a", "chosen: 1"),
     _spec("f_stick_x_hz", "arm.f_stick_x", "Hz", 10.0, 500.0, "target undamped stick-mode eigenfrequency, x-dominant mode (sets k_x)", "paper: 92.72 Hz"),
     _spec("f_stick_y_hz", "arm.f_stick_y", "Hz", 10.0, 500.0, "target undamped stick-mode eigenfrequency, y-dominant mode (sets k_n)", "paper: 128.2 Hz"),
-    _spec("zeta_x", "arm.zeta_x", "1", 0.0, 0.9, "damping ratio of the arm spring, c_x = 2 zeta_x sqrt(k_x m_x)", "calibrated: the closest fit to Table 2 (docs/model.md, 'Defaults from the calibration'): 2.74 % (v1 chose 3 %)"),
-    _spec("zeta_n", "contact.zeta_n", "1", 0.0, 0.9, "damping ratio of the normal contact, c_n = 2 zeta_n sqrt(k_n m_y)", "calibrated: the closest fit to Table 2 (docs/model.md, 'Defaults from the calibration'): 1.22 % (v1 chose 3 %)"),
+    _spec("zeta_x", "arm.zeta_x", "1", 0.0, 0.9, "damping ratio of the arm spring, c_x = 2 zeta_x sqrt(k_x m_x)", f"{_CAL}: 2.74 % (v1 chose 3 %)"),
+    _spec("zeta_n", "contact.zeta_n", "1", 0.0, 0.9, "damping ratio of the normal contact, c_n = 2 zeta_n sqrt(k_n m_y)", f"{_CAL}: 1.22 % (v1 chose 3 %)"),
     _spec("k_y", "arm.k_y", "N/m", 0.0, 1e6, "arm spring normal to the glass", "chosen: 0"),
     _spec("c_y", "arm.c_y", "N.s/m", 0.0, 1e3, "arm damper normal to the glass", "chosen: 0"),
     _spec("f_drive_hz", "drive.f_hz", "Hz", 0.1, 100.0, "bandwidth (natural frequency) of the drive's velocity servo (drive.model = 'servo')", "tuned: 2.5 Hz, see docs"),
     _spec("zeta_drive", "drive.zeta", "1", 0.1, 10.0, "damping ratio of the drive's velocity servo (drive.model = 'servo')", "chosen: 1 (critically damped)"),
-    _spec("t_rev_s", "drive.t_rev", "s", 1e-3, 2.0, "reversal time of the 'ramp' and 'scurve' drives: a command change is spread over exactly t_rev", "calibrated: the closest fit to Table 2 (docs/model.md, 'Defaults from the calibration'): 0.267 s (the default drive is the ramp); mapped from 2 ms to 0.5 s"),
+    _spec("t_rev_s", "drive.t_rev", "s", 1e-3, 2.0, "reversal time of the 'ramp' and 'scurve' drives: a command change is spread over exactly t_rev", f"{_CAL}: 0.267 s (the default drive is the ramp); mapped from 2 ms to 0.5 s"),
     # the 'linkage' drive: a motor crank driving the wiper pivot through a crank-rocker four-bar
     _spec("crank_m", "drive.crank", "m", 0.005, 0.5, "linkage: motor crank length (link 2)", "chosen: 40 mm (docs/drives.md)"),
     _spec("coupler_m", "drive.coupler", "m", 0.01, 2.0, "linkage: coupler / drive rod length (link 3)", "chosen: 245.97 mm, equal strokes crank^2 + ground^2 = coupler^2 + rocker^2 (docs/drives.md)"),

@@ -43,8 +43,8 @@ from typing import NamedTuple
 from ._specialise import specialise
 from .drive import drive_for
 from .model import (
-    FLIGHT, FLIP, MODE_NAMES, SLIP, STICK, coeffs, diagnostics, drive_jerk, equilibrium, event_margins, forces,
-    friction_coefficient, lean_offset, lip_angle, powers, stored_energy, switch_mode,
+    FLIGHT, FLIP, MODE_NAMES, SLIP, STICK, coeffs, diagnostics, drive_jerk, equilibrium, event_margins,
+    flip_geometry, forces, friction_coefficient, lean_offset, lip_angle, powers, stored_energy, switch_mode,
 )
 
 __all__ = ["WiperStepper", "OutputSpec", "OUTPUT_SPECS", "EVENT_TOL_S", "StepError", "MAX_EVENTS_PER_SUBSTEP"]
@@ -180,10 +180,8 @@ def _lean_margin(c, disc, st, h, v_cmd, drv, t0, which):
     d = -u
     dd = -((vy + h * ay) - tg * vxp)
     if mode == FLIP:
-        sphi = (x1 - xE1) / c.l
-        cphi = math.sqrt(max(0.0, 1.0 - sphi * sphi))
-        tphi = sphi / cphi
-        d += c.l * (cphi - c.cos_f)
+        gain, tphi = flip_geometry(c, x1, xE1)
+        d += gain
         dd -= tphi * vxp
     Ns = c.k_n * d
     Nr = Ns + c.c_n * dd
