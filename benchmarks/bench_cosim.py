@@ -4,7 +4,7 @@ sweep throughput with 2 workers against 1.  Ratios are measured in one run (nois
     python benchmarks/bench_cosim.py [--t-end 20] [--repeat 9] [--sweep-runs 18] [--sweep-repeat 3]
         [--fmu-dir DIR]
 
-1. Overhead: the nominal baseline (servo drive, ZV shaper tuned to the stick mode, so both
+1. Overhead: the nominal baseline (the defaults, ZV shaper tuned to the stick mode, so both
    FMUs are in the loop; and unshaped through the wiper FMU alone, and unshaped through both
    with the InputShaper as identity) co-simulated by ``scenarios.master.CoSimulation`` against
    ``scenarios.runner.InProcess`` (WiperStepper + StreamingShaper, the same steps and

@@ -1,5 +1,6 @@
 """Print the model facts quoted in docs/model.md (modal frequencies, drive reversal, servo scan,
-the lip flip at two contact angles) and draw the lip-flip figure.
+the lip flip at two contact angles, where the energy balance's error accrues) and draw the
+lip-flip figure.
 
     python benchmarks/model_facts.py [--figure docs/img/fig_lip_flip.png]
 
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wiper_model import WiperParameters, modal_analysis, simulate, square_command
+from wiper_model import MODE_NAMES, WiperParameters, WiperStepper, modal_analysis, simulate, square_command
 
 #: The v2 choices before the calibration (servo drive, lip flip, chosen friction and damping): the
 #: servo scan and the lip-flip figure of docs/model.md are run with them, the rest with the defaults.
@@ -22,6 +23,30 @@ def flip_runs(angles=(9.0, 18.5), t_end=1.6):
     return {(lip, a): simulate(WiperParameters(**{**V2_CHOICES, "theta_F_deg": a, "lip_model": lip}),
                                square_command, t_end, 1e-4)
             for lip in ("flip", "fixed") for a in angles}
+
+
+def energy_balance_by_mode(params, t_end=2.2, refine=(), r=4):
+    """Where the stepper's energy balance error accrues: ``(max |balance| / input, {mode: J})``.
+
+    Steps one substep at a time (square command held over it); a substep's change of the balance
+    ``stored - stored(0) - (input - dissipated)`` is booked to its mode, or to "switch" where the
+    mode changed.  Substeps that start in a mode of ``refine`` are taken as ``r`` steps of a
+    ``r`` times smaller substep: the counterfactual that shows whether a mode's share is the
+    substep's integration error (it then falls about ``r^2`` times)."""
+    h = params.substep_s
+    st = WiperStepper(params)
+    e0, prev, worst, by_mode = st.energy()[0], 0.0, 0.0, {}
+    for i in range(int(round(t_end / h))):
+        mode, v = st.mode, square_command(i * h)
+        k = r if mode in refine else 1
+        for j in range(k):
+            st.step(i * h + j * h / k, h / k, v)
+        e, e_in, e_d = st.energy()
+        bal = e - e0 - (e_in - e_d)
+        key = MODE_NAMES[mode] if st.mode == mode else "switch"
+        by_mode[key] = by_mode.get(key, 0.0) + bal - prev
+        prev, worst = bal, max(worst, abs(bal))
+    return worst / e_in, by_mode
 
 
 def flip_figure(runs, t0=1.05, t1=1.30):
@@ -106,6 +131,15 @@ def main(argv=None) -> int:
         span = f"{r.time[fl[0]]:.4f} {r.time[fl[-1]]:.4f}" if fl.size else "no flip"
         print(f"  {lip:5s} {a:4.1f} deg: {span}  N {r['contact.N'][m].max():6.2f}  "
               f"ay {np.abs(r['blade.ay'][m]).max():6.2f}")
+
+    print("energy balance of the ideal step with the flip, 2.2 s: max |balance| / input, and the "
+          "balance's change by the mode of the substeps (J)")
+    for h, refine in ((1e-4, ()), (5e-5, ()), (1e-4, (2,)), (1e-4, (0, 1, 2, 3))):
+        q = WiperParameters(drive_model="ideal", lip_model="flip", max_substep_s=h)
+        worst, by_mode = energy_balance_by_mode(q, refine=refine)
+        what = f"substep {h:g} s" + ("" if not refine else ", every substep refined 4x" if len(refine) == 4 else
+                                      f", {'+'.join(MODE_NAMES[m] for m in refine)} substeps refined 4x")
+        print(f"  {what:45s} {worst:.2e}  " + "  ".join(f"{k} {v:+.2e}" for k, v in sorted(by_mode.items())))
     if args.figure:
         flip_figure(runs).savefig(args.figure, dpi=110)
         print(f"wrote {args.figure}")
