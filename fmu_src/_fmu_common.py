@@ -277,9 +277,10 @@ class GuardedSlave(Fmi2Slave):
     - ``variables()`` (classmethod): the :class:`Var` list, in value-reference order;
     - ``_build(values)``: build the core from the parameter values (``{name: value}``); raise
       an exception whose message names the bad value (logged verbatim);
-    - ``_output(name)``: the value of an output or calculated parameter; ``self._current``
-      must map every output name to its current value (a number) once the core is built (the
-      fast path of ``get_real`` and ``get_integer``);
+    - ``_output(name)``: the value of an output or calculated parameter; once the core is built,
+      ``self._current[self._current_key(name)]`` must be every output's current value (a number;
+      the fast path of ``get_real`` and ``get_integer``): ``_current`` a dict by name, or a
+      sequence with ``_current_key`` giving each output's index;
     - ``_step(t, h, values)``: advance the core; ``values`` maps each input name (and
       parameter name) to its value, the inputs validated;
     - ``_core_state()`` / ``_set_core_state(s)``: plain-data copy of the core state;
@@ -332,7 +333,7 @@ class GuardedSlave(Fmi2Slave):
         self._getters = {}
         self._setters = {}
         self._output_names = {"Real": {}, "Integer": {}}  # kind -> {vr: name} of the outputs
-        self._current = {}  # output values, kept up to date by the subclass
+        self._current = {}  # output values, kept up to date by the subclass (_current_key)
         # get_real / get_integer fast path: the last list of value references asked for and a
         # function reading those outputs from self._current (masters ask for the same list
         # at every step).
@@ -640,11 +641,16 @@ class GuardedSlave(Fmi2Slave):
                     pass
         return self._get(vrs, kind, default)
 
+    @staticmethod
+    def _current_key(name):
+        """The key of output ``name`` in ``self._current`` (the name itself: a dict by name)."""
+        return name
+
     def _fast_read(self, kind, vrs):
         """A function ``current -> [values of vrs]`` if every vr is a ``kind`` output, else None."""
-        names = self._output_names[kind]
+        names, key = self._output_names[kind], self._current_key
         try:
-            wanted = [names[vr] for vr in vrs]
+            wanted = [key(names[vr]) for vr in vrs]
         except (KeyError, TypeError):
             return None  # a parameter, an input or a bad reference: the slow path handles it
         convert = int if kind == "Integer" else None  # pythonfmu reads Integers with PyLong_AsLong

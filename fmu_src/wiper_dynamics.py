@@ -45,6 +45,8 @@ DERIVED = (
 _OUTPUT_RANGES = {"contact.mode": (0, 3), "contact.n_slip": (0, None), "contact.n_jump": (0, None),
                   "contact.N": (0.0, None), "blade.ax_peak": (0.0, None), "blade.ay_peak": (0.0, None)}
 
+#: output name -> its index in WiperStepper.output_row() (the slave's ``_current``)
+_OUTPUT_INDEX = {s.name: i for i, s in enumerate(OUTPUT_SPECS)}
 _DEFAULTS = WiperParameters()
 _SPEC_BY_NAME = {s.name: s for s in PARAMETER_SPECS}
 
@@ -132,13 +134,17 @@ class WiperDynamics(GuardedSlave):
         self._derived = {name: float(getattr(params, attr)) for name, attr, _, _ in DERIVED}
         self._refresh()
 
-    def _refresh(self) -> dict:
-        out = self._current = self._stepper.outputs()
-        return out
+    @staticmethod
+    def _current_key(name):
+        return _OUTPUT_INDEX[name]
+
+    def _refresh(self) -> tuple:
+        row = self._current = self._stepper.output_row()
+        return row
 
     def _output(self, name):
         try:
-            return self._current[name]
+            return self._current[_OUTPUT_INDEX[name]]
         except KeyError:
             return self._derived[name]
 
@@ -146,9 +152,9 @@ class WiperDynamics(GuardedSlave):
         stepper = self._stepper
         before = stepper.get_state()
         stepper.step(t, h, values["drive.v_cmd"])
-        out = self._refresh()
-        if not math.isfinite(sum(out.values())):
-            bad = [k for k, v in out.items() if not math.isfinite(v)]
+        row = self._refresh()
+        if not math.isfinite(sum(row)):
+            bad = [k for k, v in zip(_OUTPUT_INDEX, row) if not math.isfinite(v)]
             stepper.set_state(before)
             self._refresh()
             raise ModelError(

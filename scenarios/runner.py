@@ -193,12 +193,12 @@ class InProcess:
         stepper = WiperStepper(params)
         names = [s.name for s in OUTPUT_SPECS]
         rows = np.empty((n + 1, len(names)))
-        rows[0] = list(stepper.outputs().values())
-        step, outputs = stepper.step, stepper.outputs
+        rows[0] = stepper.output_row()
+        step, output_row = stepper.step, stepper.output_row
         yl = y.tolist()
         for k in range(n):
             step(k * dt, dt, yl[k])
-            rows[k + 1] = list(outputs().values())
+            rows[k + 1] = output_row()
         cols = {"time": np.arange(n + 1) * dt,
                 "command.u": np.concatenate([[0.0], u]),
                 "drive.v_cmd": np.concatenate([[0.0], y])}

@@ -285,11 +285,11 @@ class _Poisoned:
         self.real.step(t, h, v)
         self.poison = True
 
-    def outputs(self):
-        out = self.real.outputs()
+    def output_row(self):
+        row = self.real.output_row()
         if self.poison:
-            out["blade.x"] = math.nan
-        return out
+            row = tuple(math.nan if name == "blade.x" else v for name, v in zip(self.real.outputs(), row))
+        return row
 
     def get_state(self):
         return self.real.get_state()
