@@ -295,28 +295,133 @@ def test_each_folded_hot_loop_is_its_template_with_the_flags_bound(kw):
                                 {"drive_model": "ramp", "t_rev_s": 0.01, "lip_model": "fixed", "stribeck_ratio": 1.0},
                                 {"drive_model": "ideal", "F0": 2.0, "theta_G": 0.1, "k_y": 1e3, "c_y": 5.0, "lip_model": "flip"}],
                          ids=["servo-flip", "ideal-jumps-flip", "ramp-fixed-lip", "slope-arm-y-flip"])
-def test_the_lean_margin_is_the_advanced_margin_bit_for_bit(kw, monkeypatch):
-    """step() locates switches on _lean_margin (the margin's terms of forces only): on every trial
-    of a run it must give _advance_margin's margin, every bit."""
+def test_each_folded_switch_locator_is_its_template_with_the_flags_bound(kw):
+    """The switch locator step() runs (flags folded out) computes what its template computes with
+    the flags bound at run time, bit for bit, on every call of a run."""
     from wiper_model import stepper
 
-    lean, seen = stepper._lean_margin, set()
-
-    def checked(c, disc, st, h, v_cmd, drv, t0, which):
-        a, b = lean(c, disc, st, h, v_cmd, drv, t0, which), stepper._advance_margin(c, disc, st, h, v_cmd, drv, t0, which)
-        assert a[0] is None and repr(a[1]) == repr(b[1]), (disc, which)
-        seen.add((disc[0], which))
-        return a
-
-    monkeypatch.setattr(stepper, "_lean_margin", checked)
     st = WiperStepper(WiperParameters(**kw))
+    drive, options, k, drv_at = stepper._loop_config(st._c, st._drive)
+    seen = set()
+
+    def checked(mode, folded):
+        ns = dict(stepper._TEMPLATE_NAMESPACE, EVENT_TOL_S=stepper.EVENT_TOL_S, **stepper._flags(mode, drive, options))
+        exec(stepper._LOCATE_TEMPLATE, ns)
+        plain = ns["make"](k, drv_at)
+
+        def locate(*args):
+            a, b = folded(*args), plain(*args)
+            assert repr(a) == repr(b), mode
+            seen.add(mode)
+            return a
+        return locate
+
+    st._locators = {m: checked(m, st._locators[m]) for m in (STICK, SLIP, FLIGHT, FLIP)}
     for i in range(1200):
         st.step(i * 1e-3, 1e-3, square_command(i * 1e-3, stroke_s=0.3))
-    assert seen >= {(STICK, 1), (SLIP, 1)}, seen  # (mode, margin) of the trials
-    if kw.get("lip_model") == "flip":
+    assert seen >= ({STICK, SLIP, FLIGHT, FLIP} if kw.get("F0") == 2.0 else {STICK, SLIP})
+
+
+#: runs with many switches of every kind (the ideal step with the flip; lift-off at 2 N; high friction;
+#: the ramp drive; the slope and the arm's normal spring), and the defaults
+SWITCH_RUNS = {
+    "ideal-flip": {"drive_model": "ideal", "lip_model": "flip"},
+    "ideal-jumps-flip": {"drive_model": "ideal", "F0": 2.0, "lip_model": "flip"},
+    "high-friction": {"drive_model": "servo", "mu_k": 0.56, "mu_s": 0.672, "lip_model": "flip"},
+    "servo-flip": FLIP_SERVO,
+    "ramp-fixed-lip": {"drive_model": "ramp", "t_rev_s": 0.01, "lip_model": "fixed", "stribeck_ratio": 1.0},
+    "ramp-flip-stribeck": {"drive_model": "ramp", "t_rev_s": 0.01, "lip_model": "flip", "mu_s": 0.36,
+                           "stribeck_ratio": 1.2, "v_s": 0.02},
+    "slope-arm-y-flip": {"drive_model": "ideal", "F0": 2.0, "theta_G": 0.1, "k_y": 1e3, "c_y": 5.0, "lip_model": "flip"},
+    "defaults": {},
+}
+
+
+def _switch_run(kw, n=1200, stroke_s=0.3):
+    st = WiperStepper(WiperParameters(**kw), record_events=True)
+    for i in range(n):
+        st.step(i * 1e-3, 1e-3, square_command(i * 1e-3, stroke_s=stroke_s))
+    return st
+
+
+@pytest.mark.parametrize("name", sorted(SWITCH_RUNS))
+def test_the_switch_locator_is_the_generic_locate_bit_for_bit(name):
+    """step() finds a substep's switch with the mode's folded locator (the margins, and the regula
+    falsi on the terms of forces the margin needs): on every call of a run it must give the generic
+    _margins and _locate on the full _advance, every bit (theta and margin)."""
+    from wiper_model import stepper
+
+    seen = set()
+
+    class Checked(stepper._Locators):
+        def __missing__(self, mode):
+            fast = super().__missing__(mode)
+            c, drv = self.c, self.drv
+
+            def locate(st, h, s, sg, N, P, Nc, end):
+                got = fast(st, h, s, sg, N, P, Nc, end)
+                disc, best = (mode, s, sg), (2.0, -1)
+                g0 = stepper._margins(c, disc, st, N, P, Nc)
+                for k, (g, _) in enumerate(stepper._margins(c, disc, *end[:4])):
+                    if g <= 0.0:
+                        # (t0 and v_cmd do not enter a margin: _advance's drive terms are not in any)
+                        th, _ = stepper._locate(c, disc, st, h, 0.0, None if drv is None else drv, 0.0,
+                                                max(g0[k][0], 0.0), g, k, end)
+                        if best[1] < 0 or th < best[0]:
+                            best = (th, k)
+                assert repr(got) == repr(best), (disc, got, best)
+                seen.add((mode, best[1]))
+                return got
+            self[mode] = locate
+            return locate
+
+    st = WiperStepper(WiperParameters(**SWITCH_RUNS[name]))
+    st._locators = Checked(st._c, st._drive)
+    st._locators.c, st._locators.drv = st._c, st._drive
+    for i in range(1200):
+        st.step(i * 1e-3, 1e-3, square_command(i * 1e-3, stroke_s=0.3))
+    assert seen >= {(STICK, 1), (SLIP, 1)}, seen  # (mode, margin) located
+    if st._c.flip:
         assert (STICK, 2) in seen and {FLIP} <= {m for m, _ in seen}, seen
-    if kw.get("F0") == 2.0:
+    if name in ("ideal-jumps-flip", "slope-arm-y-flip"):
         assert seen >= {(SLIP, 0), (FLIGHT, 0), (FLIP, 0)}, seen
+
+
+@pytest.mark.parametrize("name", sorted(SWITCH_RUNS))
+def test_the_switch_substep_is_the_generic_substep_bit_for_bit(name, monkeypatch):
+    """step() takes a substep with a switch on _substep_switch (the locator, the hot loops to the
+    switch and on after it): on every such substep of a run it must give what the generic path
+    (_substep_generic on model's functions) gives from the same state, every bit of the state, the
+    discrete state, the counters, the energy accounts, the powers carried on and the events."""
+    from wiper_model import stepper
+
+    fast = stepper.WiperStepper._substep_switch
+    p = WiperParameters(**SWITCH_RUNS[name])
+    ref = WiperStepper(p, record_events=True)
+    switches = []
+
+    def checked(self, st, t, h, v_cmd, pin0, pd0, trial):
+        state, e = self.get_state(), (self.e_in, self.e_diss)
+        n_events = len(self.events)
+        got = fast(self, st, t, h, v_cmd, pin0, pd0, trial)
+        ref.set_state(state)
+        ref.e_in, ref.e_diss = e
+        ref.events[:] = self.events[:n_events]
+        if ref._drive is not None:
+            ref._drive.set_state(state[-2])  # (the drive's state inside the step, as step() left it)
+        want = ref._substep_generic(st, t, h, v_cmd, pin0, pd0)
+        assert repr((got, self.get_state(), self._pw, self.events)) == repr(
+            (want, ref.get_state(), ref._pw, ref.events)), (t, h)
+        switches.append(len(self.events) - n_events)
+        return got
+
+    monkeypatch.setattr(stepper.WiperStepper, "_substep_switch", checked)
+    st = _switch_run(SWITCH_RUNS[name], n=2000, stroke_s=0.3)
+    assert sum(switches) == len(st.events) > 0
+    if name in ("ideal-flip", "ideal-jumps-flip", "slope-arm-y-flip"):
+        assert len(switches) > 100, len(switches)
+    if name == "ideal-flip":
+        assert max(switches) >= 2, switches  # a landing and the tip caught in one substep
 
 
 def test_the_stribeck_shortcut_gives_the_curve_s_bits():

@@ -29,10 +29,11 @@ Memory is O(1) per step: the stepper keeps the current state, counters, the peak
 and the powers carried into the next substep, and records nothing.
 
 Speed: the hot loop (``_SEGMENT_TEMPLATE``) is one template folded per mode and drive by
-:mod:`wiper_model._specialise` and unrolled by two; a substep with a switch takes the generic
-path (``_substep_generic`` on :func:`~wiper_model.model.forces`), which it matches bit for bit.
-There step() locates the switch on the margin alone (``_lean_margin``: the terms of ``forces`` it
-needs), the same bits again.
+:mod:`wiper_model._specialise` and unrolled by two.  A substep with a switch (``_substep_switch``)
+locates it with the mode's switch locator (``_LOCATE_TEMPLATE``, folded the same way: the margins,
+and the regula falsi on the terms of ``forces`` the located margin needs) and advances to it and
+on from it with the hot loops; it matches the generic path (``_substep_generic`` on
+:func:`~wiper_model.model.forces`) bit for bit.
 """
 from __future__ import annotations
 
@@ -44,7 +45,7 @@ from ._specialise import specialise
 from .drive import drive_for
 from .model import (
     FLIGHT, FLIP, MODE_NAMES, SLIP, STICK, coeffs, diagnostics, drive_jerk, equilibrium, event_margins,
-    flip_geometry, forces, friction_coefficient, lean_offset, lip_angle, powers, stored_energy, switch_mode,
+    forces, lean_offset, lip_angle, powers, stored_energy, switch_mode,
 )
 
 __all__ = ["WiperStepper", "OutputSpec", "OUTPUT_SPECS", "EVENT_TOL_S", "StepError", "MAX_EVENTS_PER_SUBSTEP"]
@@ -158,51 +159,9 @@ def _advance_margin(c, disc, st, h, v_cmd, drv, t0, which):
     return at, _margins(c, disc, st1, N1, P1, Nc1)[which][0]
 
 
-def _lean_margin(c, disc, st, h, v_cmd, drv, t0, which):
-    """``(None, margin which at the end of _advance over h)``: :func:`_advance_margin`'s margin
-    without the state, from the terms of :func:`~wiper_model.model.forces` the margin needs
-    (the same arithmetic in the same order, so the same bits); they need neither the arm
-    spring nor the drive."""
-    mode, s, sg = disc
-    x, vx, y, vy, xE, vE, _, _, _, ax, ay, aE = st
-    h2 = 0.5 * h * h
-    x1 = x + h * vx + h2 * ax
-    vxp = vx + h * ax
-    if mode == STICK or mode == FLIP:
-        xE1, vEp = xE, 0.0
-    else:
-        xE1, vEp = xE + h * vE + h2 * aE, vE + h * aE
-    if mode == FLIP and which:  # the lip's attitude on either stop
-        r = sg * (x1 - xE1) / c.l
-        return None, (r + c.sin_f if which == 1 else c.sin_f - r)
-    tg = c.theta_g
-    u = (y + h * vy + h2 * ay) - tg * x1
-    d = -u
-    dd = -((vy + h * ay) - tg * vxp)
-    if mode == FLIP:
-        gain, tphi = flip_geometry(c, x1, xE1)
-        d += gain
-        dd -= tphi * vxp
-    Ns = c.k_n * d
-    Nr = Ns + c.c_n * dd
-    if which == 0:
-        Nc = Nr if Nr < Ns else Ns
-        return None, (c.N_hi - Nc if mode == FLIGHT else Nc - c.N_lo)
-    N = 0.0 if d <= 0.0 or Nr < 0.0 else Nr  # (FLIGHT has margin 0 only)
-    P = c.k_t * (x1 - lean_offset(c, sg) - xE1) + c.c_t * (vxp - vEp)  # (FLIP has margins 0 to 2 above)
-    if mode == SLIP:  # s vE at the end
-        aE1 = (P - s * friction_coefficient(c, abs(vEp)) * N) / c.m_l
-        return None, s * (vE + 0.5 * h * (aE + aE1))
-    if which == 1:
-        return None, c.mu_s * N - abs(P)
-    return None, sg * P + N * c.tan_f
-
-
-def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which, end, trial=_advance_margin):
+def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which, end):
     """Fraction ``theta`` of the substep where margin ``which`` crosses zero (triggered side), and
-    ``_advance`` to it.  ``end`` is ``_advance`` over the whole substep (``theta = 1``).  ``trial``
-    is :func:`_advance_margin` or :func:`_lean_margin` (the same margins; ``_advance`` to the
-    switch is then made once, at the end)."""
+    ``_advance`` to it.  ``end`` is ``_advance`` over the whole substep (``theta = 1``)."""
     lo, hi, glo, ghi = 0.0, 1.0, g0, g1
     at_hi = end
     side = 0
@@ -216,7 +175,7 @@ def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which, end, trial=_advance_m
         th = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
         if not lo < th < hi:
             th = 0.5 * (lo + hi)
-        at, g = trial(c, disc, st, th * h, v_cmd, drv, t0, which)
+        at, g = _advance_margin(c, disc, st, th * h, v_cmd, drv, t0, which)
         if g <= 0.0:
             hi, ghi, at_hi = th, g, at
             if side == -1:
@@ -227,8 +186,6 @@ def _locate(c, disc, st, h, v_cmd, drv, t0, g0, g1, which, end, trial=_advance_m
             if side == 1:
                 ghi *= 0.5
             side = 1
-    if at_hi is None:
-        at_hi = _advance(c, disc, st, hi * h, v_cmd, drv, t0 + hi * h)
     return hi, at_hi
 
 
@@ -426,6 +383,111 @@ def make(k, drv_at):
     return segment
 '''
 
+# The switch locator.  ``locate`` finds the first margin of one mode to fire inside a substep of size
+# ``h`` from ``st`` (``end``: _advance over it) and where: ``(theta, k)``, or ``(2.0, -1)`` if none
+# fires.  It is _margins and _locate inlined on plain floats, each trial computing only the terms of
+# forces its margin needs (they need neither the arm spring nor the drive), with the same arithmetic
+# in the same order; folded per mode and option like the hot loop (tests/test_wiper_model.py checks
+# it against _locate on the full _advance, bit for bit).
+_LOCATE_TEMPLATE = '''
+def make(k, drv_at):
+    (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
+     tan_f, mu_k, dmu, ivs, v_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
+    exp, sqrt = math_exp, math_sqrt
+    n_margins = (3 if LIP_FLIP else 2) if MODE_STICK else 2 if MODE_SLIP else 3 if MODE_FLIP else 1
+
+    def margin(which, s_, sg, x, vE, N, P, Nc, xE):
+        """margin ``which`` of the mode (model.event_margins)"""
+        if MODE_FLIGHT:
+            return N_hi - Nc
+        if which == 0:
+            return Nc - N_lo
+        if MODE_STICK:
+            return mu_s * N - abs(P) if which == 1 else sg * P + N * tan_f
+        if MODE_SLIP:
+            return s_ * vE
+        r = sg * (x - xE) / l_lip
+        return r + sin_f if which == 1 else sin_f - r
+
+    def locate(st, h, s_, sg, N0, P0, Nc0, end):
+        x, vx, y, vy, xE, vE, _, _, _, ax, ay, aE = st
+        st1, N1, P1, Nc1, _ = end
+        off = sg * l_lip * sin_f if LIP_FLIP else 0.0  # (lean_offset)
+        best, best_k = 2.0, -1
+        for which in range(n_margins):
+            g1 = margin(which, s_, sg, st1[0], st1[5], N1, P1, Nc1, st1[4])
+            if not g1 <= 0.0:
+                continue
+            g0 = margin(which, s_, sg, x, vE, N0, P0, Nc0, xE)
+            if 0.0 > g0:
+                g0 = 0.0
+            # _locate: regula falsi (Illinois) on margin which
+            lo, hi, glo, ghi = 0.0, 1.0, g0, g1
+            side = 0
+            tol = EVENT_TOL_S / h
+            gtol = 1e-13 * max(abs(g0), abs(g1))
+            for _ in range(80):
+                if hi - lo <= tol or -gtol <= ghi <= 0.0 and side == -1:
+                    break
+                t = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
+                if not lo < t < hi:
+                    t = 0.5 * (lo + hi)
+                # margin which at the end of _advance over t h
+                ht = t * h
+                h2 = 0.5 * ht * ht
+                x1 = x + ht * vx + h2 * ax
+                vxp = vx + ht * ax
+                if MODE_STICK or MODE_FLIP:
+                    xE1, vEp = xE, 0.0
+                else:
+                    xE1, vEp = xE + ht * vE + h2 * aE, vE + ht * aE
+                if MODE_FLIP and which:  # the lip's attitude on either stop
+                    g = margin(which, s_, sg, x1, 0.0, 0.0, 0.0, 0.0, xE1)
+                else:
+                    u = (y + ht * vy + h2 * ay) - tg * x1
+                    d = -u
+                    dd = -((vy + ht * ay) - tg * vxp)
+                    if MODE_FLIP:  # (model.flip_geometry)
+                        sphi = (x1 - xE1) / l_lip
+                        cphi = sqrt(max(0.0, 1.0 - sphi * sphi))
+                        d += l_lip * (cphi - cos_f)
+                        dd -= sphi / cphi * vxp
+                    Ns = k_n * d
+                    Nr = Ns + c_n * dd
+                    if which == 0:
+                        g = margin(0, s_, sg, x1, 0.0, 0.0, 0.0, Nr if Nr < Ns else Ns, xE1)
+                    else:
+                        N = 0.0 if d <= 0.0 or Nr < 0.0 else Nr
+                        P = k_t * (x1 - off - xE1) + c_t * (vxp - vEp)
+                        if MODE_SLIP:  # s vE at the end
+                            if not STRIBECK:  # (model.friction_coefficient at abs(vEp))
+                                mu = mu_k
+                            elif vEp > v_cut or vEp < -v_cut:
+                                mu = mu_k  # what the curve rounds to there (_stribeck_cut)
+                            else:
+                                r = vEp * ivs
+                                mu = mu_k + dmu * exp(-r * r)
+                            aE1 = (P - s_ * mu * N) / m_l
+                            g = margin(which, s_, sg, x1, vE + 0.5 * ht * (aE + aE1), N, P, 0.0, xE1)
+                        else:
+                            g = margin(which, s_, sg, x1, 0.0, N, P, 0.0, xE1)
+                if g <= 0.0:
+                    hi, ghi = t, g
+                    if side == -1:
+                        glo *= 0.5
+                    side = -1
+                else:
+                    lo, glo = t, g
+                    if side == 1:
+                        ghi *= 0.5
+                    side = 1
+            if best_k < 0 or hi < best:
+                best, best_k = hi, which
+        return best, best_k
+
+    return locate
+'''
+
 _MODES = (STICK, SLIP, FLIGHT, FLIP)
 #: the template's option flags: the Stribeck curve, the lip flip model, a sloped glass and the
 #: arm's normal spring and damper (each false folds away terms that are zero)
@@ -450,6 +512,14 @@ def _segment_maker(mode: int, drive: str, options: tuple):
     """``make(k, drv_at)`` of the hot loop folded for :func:`_flags` (compiled once per process)."""
     name = f"<wiper_model.stepper hot loop: {MODE_NAMES[mode]}, {drive} drive, {'+'.join(options) or 'no options'}>"
     return specialise(_SEGMENT_TEMPLATE, _flags(mode, drive, options), name, _TEMPLATE_NAMESPACE, unroll=True)["make"]
+
+
+@functools.lru_cache(maxsize=None)
+def _locate_maker(mode: int, drive: str, options: tuple):
+    """``make(k, drv_at)`` of the switch locator folded for :func:`_flags` (compiled once per process)."""
+    name = f"<wiper_model.stepper switch locator: {MODE_NAMES[mode]}, {'+'.join(options) or 'no options'}>"
+    ns = dict(_TEMPLATE_NAMESPACE, EVENT_TOL_S=EVENT_TOL_S)
+    return specialise(_LOCATE_TEMPLATE, _flags(mode, drive, options), name, ns)["make"]
 
 
 def _stribeck_cut(c) -> float:
@@ -482,6 +552,8 @@ class _Segments(dict):
     """The hot loop of each mode (keyed by mode) bound to coefficients ``c`` and drive ``drv``,
     each made (and on its first use in the process compiled, ~20 ms) when the mode is first entered."""
 
+    maker = staticmethod(_segment_maker)
+
     def __init__(self, c, drv):
         super().__init__()
         if not c.N_lo > 0.0:  # (the hot loops rely on it; WiperParameters' ranges make it so)
@@ -489,8 +561,14 @@ class _Segments(dict):
         self.drive, self.options, self.k, self.drv_at = _loop_config(c, drv)
 
     def __missing__(self, mode):
-        seg = self[mode] = _segment_maker(mode, self.drive, self.options)(self.k, self.drv_at)
+        seg = self[mode] = self.maker(mode, self.drive, self.options)(self.k, self.drv_at)
         return seg
+
+
+class _Locators(_Segments):
+    """The switch locator of each mode, like :class:`_Segments`."""
+
+    maker = staticmethod(_locate_maker)
 
 
 class WiperStepper:
@@ -510,6 +588,7 @@ class WiperStepper:
         self._hmax = params.substep_s
         self._drive = drive_for(params)
         self._segments = _Segments(self._c, self._drive)
+        self._locators = _Locators(self._c, self._drive)
         self._ideal = self._drive is None and not self._c.servo
         self._dt = self._n = self._h = None  # the last step's dt, its number of substeps and their size
         self.reset()
@@ -618,10 +697,10 @@ class WiperStepper:
                 st, i, n, h, t, v_cmd, self.s, self.sg, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0)
             if i == n:
                 break
-            # a substep with a switch: the generic path
+            # a substep with a switch
             self.N, self.P, self.Nc = N, P, Nc
             self.e_in, self.e_diss = e_in, e_diss
-            st = self._substep_generic(st, t + i * h, h, v_cmd, pin0, pd0, trial, lean=True)
+            st = self._substep_switch(st, t + i * h, h, v_cmd, pin0, pd0, trial)
             N, P, Nc = self.N, self.P, self.Nc
             e_in, e_diss = self.e_in, self.e_diss
             pin0, pd0 = self._pw
@@ -641,13 +720,62 @@ class WiperStepper:
             drv.end(t + dt)
         self.t = t + dt
 
-    def _substep_generic(self, st, t, h, v_cmd, pin0, pd0, trial=None, lean=False):
-        """One substep on the generic path: locate and apply every switch inside it.
+    def _substep_switch(self, st, t, h, v_cmd, pin0, pd0, end):
+        """One substep with a switch, as step() takes it (``end``: the hot loop's ``trial``): the
+        generic path (:meth:`_substep_generic`) with the switches found by the mode's locator
+        (:data:`_LOCATE_TEMPLATE`) and the substep advanced to them and on after them by the mode's
+        hot loop; the same bits."""
+        c = self._c
+        drv = self._drive
+        segments, locators = self._segments, self._locators
+        remaining = h
+        for n in range(MAX_EVENTS_PER_SUBSTEP):
+            mode, s, sg = self.mode, self.s, self.sg
+            if end is None:  # the hot loop clipped the contact force: _advance integrates it
+                end = _advance(c, (mode, s, sg), st, remaining, v_cmd, drv, t + remaining)
+            th, k = locators[mode](st, remaining, s, sg, self.N, self.P, self.Nc, end)
+            if k < 0:  # no switch in the rest of the substep
+                st1, N1, P1, Nc1, pred = end
+                pin1, pd1 = self._pw = _powers(c, (mode, s, sg), pred, N1, P1)
+                self.e_in += 0.5 * remaining * (pin0 + pin1)
+                self.e_diss += 0.5 * remaining * (pd0 + pd1)
+                self.N, self.P, self.Nc = N1, P1, Nc1
+                return st1
+            hh = th * remaining
+            if th != 1.0:  # _advance to the switch: the hot loop's substep of hh, which stops there
+                at = segments[mode](st, 0, 1, hh, t, v_cmd, s, sg, self.N, self.P, self.Nc,
+                                    0.0, 0.0, 0.0, 0.0, pin0, pd0)[11]
+                end = at if at is not None else _advance(c, (mode, s, sg), st, hh, v_cmd, drv, t + hh)
+            st_e, self.N, self.P, self.Nc, pred = end  # the state at the switch
+            pin1, pd1 = _powers(c, (mode, s, sg), pred, self.N, self.P)
+            self.e_in += 0.5 * hh * (pin0 + pin1)
+            self.e_diss += 0.5 * hh * (pd0 + pd1)
+            t += hh
+            st = self._switch(st_e, t, k)
+            pin0, pd0 = self._pw = _powers(c, (self.mode, self.s, self.sg), st, self.N, self.P)
+            remaining -= hh
+            if remaining <= EVENT_TOL_S:
+                return st
+            if n + 1 == MAX_EVENTS_PER_SUBSTEP:  # (where _substep_generic stops too)
+                break
+            # the rest of the substep: the new mode's hot loop, to its end or to the next switch
+            i, st1, N1, P1, Nc1, _, _, _, _, pin1, pd1, end = segments[self.mode](
+                st, 0, 1, remaining, t, v_cmd, self.s, self.sg, self.N, self.P, self.Nc, 0.0, 0.0, 0.0, 0.0, pin0, pd0)
+            if i == 1:
+                self._pw = pin1, pd1
+                self.e_in += 0.5 * remaining * (pin0 + pin1)
+                self.e_diss += 0.5 * remaining * (pd0 + pd1)
+                self.N, self.P, self.Nc = N1, P1, Nc1
+                return st1
+        raise StepError(
+            f"more than {MAX_EVENTS_PER_SUBSTEP} contact switches inside one substep of {h!r} s at "
+            f"t = {t!r} s: an accumulation of switches the model does not resolve; the step was not taken")
 
-        ``trial``: ``_advance`` over the whole substep if the caller has it (the hot loop's).
-        ``lean`` (step() sets it): the switches are located on :func:`_lean_margin`; the same bits
-        as without, the plain path on :mod:`~wiper_model.model`'s functions
-        (tests/test_wiper_model.py compares the two).
+    def _substep_generic(self, st, t, h, v_cmd, pin0, pd0, trial=None):
+        """One substep on the generic path (the reference of step()'s, on :mod:`~wiper_model.model`'s
+        functions): locate and apply every switch inside it.
+
+        ``trial``: ``_advance`` over the whole substep if the caller has it.
         Returns the state at the substep's end; its contact forces are in ``self.N, P, Nc`` and
         its powers in ``self._pw``."""
         c = self._c
@@ -665,8 +793,7 @@ class WiperStepper:
                 if g <= 0.0:
                     if g0 is None:
                         g0 = _margins(c, disc, st, self.N, self.P, self.Nc)
-                    th, at = _locate(c, disc, st, remaining, v_cmd, drv, t, max(g0[k][0], 0.0), g, k, end,
-                                     _lean_margin if lean else _advance_margin)
+                    th, at = _locate(c, disc, st, remaining, v_cmd, drv, t, max(g0[k][0], 0.0), g, k, end)
                     if best is None or th < best[0]:
                         best = (th, k, at)
             if best is None:
