@@ -400,18 +400,18 @@ def test_the_switch_substep_is_the_generic_substep_bit_for_bit(name, monkeypatch
     ref = WiperStepper(p, record_events=True)
     switches = []
 
-    def checked(self, st, t, h, v_cmd, pin0, pd0, trial):
-        state, e = self.get_state(), (self.e_in, self.e_diss)
+    def discrete(s):
+        return s.mode, s.s, s.sg, s.n_slip, s.n_jump, s.t_first_jump, s.e_release, s.events
+
+    def checked(self, st, t, h, v_cmd, N, P, Nc, e_in, e_diss, pin0, pd0, trial):
         n_events = len(self.events)
-        got = fast(self, st, t, h, v_cmd, pin0, pd0, trial)
-        ref.set_state(state)
-        ref.e_in, ref.e_diss = e
-        ref.events[:] = self.events[:n_events]
-        if ref._drive is not None:
-            ref._drive.set_state(state[-2])  # (the drive's state inside the step, as step() left it)
-        want = ref._substep_generic(st, t, h, v_cmd, pin0, pd0)
-        assert repr((got, self.get_state(), self._pw, self.events)) == repr(
-            (want, ref.get_state(), ref._pw, ref.events)), (t, h)
+        ref.set_state(self.get_state())  # (the discrete state, counters and the drive's)
+        ref.N, ref.P, ref.Nc, ref.e_in, ref.e_diss = N, P, Nc, e_in, e_diss
+        ref.events[:] = self.events
+        got = fast(self, st, t, h, v_cmd, N, P, Nc, e_in, e_diss, pin0, pd0, trial)
+        st1 = ref._substep_generic(st, t, h, v_cmd, pin0, pd0)
+        want = (st1, ref.N, ref.P, ref.Nc, ref.e_in, ref.e_diss) + ref._pw
+        assert repr((got, discrete(self))) == repr((want, discrete(ref))), (t, h)
         switches.append(len(self.events) - n_events)
         return got
 
@@ -422,6 +422,18 @@ def test_the_switch_substep_is_the_generic_substep_bit_for_bit(name, monkeypatch
         assert len(switches) > 100, len(switches)
     if name == "ideal-flip":
         assert max(switches) >= 2, switches  # a landing and the tip caught in one substep
+
+
+@pytest.mark.parametrize("lip", ["fixed", "flip"])
+def test_switch_mode_s_target_table_is_event_margins_targets(lip):
+    """model.switch_mode looks the target of a margin up in MARGIN_TARGETS: it must be event_margins'."""
+    from wiper_model.model import MARGIN_TARGETS, event_margins
+
+    c = coeffs(WiperParameters(lip_model=lip))
+    for mode in (STICK, SLIP, FLIGHT, FLIP):
+        targets = tuple(t for _, t in event_margins(c, mode, 1.0, 1.0, 1e-3, 0.1, 1.0, 0.2, 1.0, 0.0))
+        assert targets == MARGIN_TARGETS[mode][:len(targets)], mode
+        assert len(targets) == len(MARGIN_TARGETS[mode]) or (mode == STICK and lip == "fixed")
 
 
 def test_the_stribeck_shortcut_gives_the_curve_s_bits():

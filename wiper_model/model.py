@@ -249,6 +249,10 @@ def event_margins(c: Coeffs, mode, s, sg, x, vE, N, P, Nc, xE):
     return ((c.N_hi - Nc, STICK),)
 
 
+#: the target mode of each margin of :func:`event_margins`, by mode
+MARGIN_TARGETS = {STICK: (FLIGHT, SLIP, FLIP), SLIP: (FLIGHT, STICK), FLIGHT: (STICK,), FLIP: (FLIGHT, STICK, STICK)}
+
+
 def switch_mode(c: Coeffs, mode, s, sg, k, x, vx, xE, vE, N, P):
     """The discrete state after margin ``k`` of ``mode`` fired: ``(mode, s, sg, xE, vE)``.
 
@@ -269,7 +273,7 @@ def switch_mode(c: Coeffs, mode, s, sg, k, x, vx, xE, vE, N, P):
         if vE != 0.0:
             return SLIP, (1.0 if vE > 0.0 else -1.0), sg, xE, vE
         return STICK, s, sg, xE, 0.0
-    target = event_margins(c, mode, s, sg, x, vE, N, P, 0.0, xE)[k][1]
+    target = MARGIN_TARGETS[mode][k]
     if target == FLIGHT:
         if mode == FLIP:
             sg = 1.0 if x - xE >= 0.0 else -1.0

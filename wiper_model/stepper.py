@@ -135,6 +135,12 @@ def _advance(c, disc, st, h, v_cmd, drv, t1):
              xB1, vB1, aB1, ax1, ay1, aE1), N1, P1, Nc1, (x1, vxp, y1, vyp, xE1, vEp, xB1, vB1))
 
 
+def _advance_powers(c, disc, st, h, v_cmd, drv, t1):
+    """:func:`_advance` and the powers where its forces were evaluated: ``(state, N, P, Nc, pred, p_in, p_d)``."""
+    at = _advance(c, disc, st, h, v_cmd, drv, t1)
+    return at + _powers(c, disc, at[4], at[1], at[2])
+
+
 def _margins(c, disc, st, N, P, Nc):
     mode, s, sg = disc
     return event_margins(c, mode, s, sg, st[0], st[5], N, P, Nc, st[4])
@@ -199,7 +205,7 @@ def _check_step(dt, v_cmd):
 
 # The hot loop.  ``segment`` runs substeps ``i .. n-1`` of one step (size ``h``, starting at ``t0``)
 # in one mode and returns at the step's end or before the first substep whose end would fire a
-# margin of the mode (the caller takes that substep on the generic path).  It is _advance, forces,
+# margin of the mode (the caller takes that substep: _substep_switch).  It is _advance, forces,
 # event_margins and powers inlined on plain floats, with the same arithmetic in the same order
 # (tests/test_wiper_model.py checks it is bit-identical to the generic path; the numba kernel
 # wiper_model/_engine_kernel.py ports it line by line).  This is a template: _segment_maker folds
@@ -323,6 +329,22 @@ def make(k, drv_at):
                 vE1 = 0.0
             else:
                 vE1 = vE + hh * (aE + aE1)
+            # input and dissipated power where the forces were evaluated (model.powers at the
+            # predicted state: the end positions, the predicted velocities)
+            pin1 = -Fa * vB1 - F_x0 * vxp - F_y0 * vyp
+            if ARM_Y_DAMPER:
+                pd1 = c_x * de * de + c_y * vyp * vyp
+            else:  # + 0.0 exactly
+                pd1 = c_x * de * de
+            # the contact damper's power where d > 0, as everywhere here but in flight (below)
+            if MODE_FLIP:
+                pd1 += (N1 - Ns) * ddf
+            else:
+                if not MODE_FLIGHT:
+                    pd1 -= (N1 - Ns) * du
+                pd1 += c_t * dv * dv
+            if MODE_SLIP:
+                pd1 += mu * N1 * (vEp if vEp > 0.0 else -vEp)  # abs(vEp), without the call
             # the mode's margins at the substep's end (model.event_margins)
             if MODE_STICK:
                 ok = (Nc1 - N_lo > 0.0 and mu_s * N1 - abs(P1) > 0.0
@@ -336,8 +358,9 @@ def make(k, drv_at):
                 ok = N_hi - Nc1 > 0.0
             vy1 = vy + hh * (ay + ay1)
             if not ok:
-                # a switch: the generic path takes the substep, from this trial (= _advance's) unless
-                # the contact force had to be clipped (then the generic path integrates it again)
+                # a switch: _substep_switch takes the substep, from this trial (= _advance's and the
+                # powers at its end) unless the contact force had to be clipped (then it integrates
+                # the substep again)
                 if MODE_FLIP:
                     clipped = dflip <= 0.0 or Nr < 0.0
                 elif MODE_FLIGHT:
@@ -346,24 +369,8 @@ def make(k, drv_at):
                     clipped = u >= 0.0 or Nr < 0.0
                 if not clipped:
                     trial = ((x1, vx1, y1, vy1, xE1, vE1, xB1, vB1, aB1, ax1, ay1, aE1), N1, P1, Nc1,
-                             (x1, vxp, y1, vyp, xE1, vEp, xB1, vB1))
+                             (x1, vxp, y1, vyp, xE1, vEp, xB1, vB1), pin1, pd1)
                 break
-            # input and dissipated power where the forces were evaluated (model.powers at the
-            # predicted state: the end positions, the predicted velocities)
-            pin1 = -Fa * vB1 - F_x0 * vxp - F_y0 * vyp
-            if ARM_Y_DAMPER:
-                pd1 = c_x * de * de + c_y * vyp * vyp
-            else:  # + 0.0 exactly
-                pd1 = c_x * de * de
-            # the contact damper's power where d > 0, as everywhere here but in flight (above)
-            if MODE_FLIP:
-                pd1 += (N1 - Ns) * ddf
-            else:
-                if not MODE_FLIGHT:
-                    pd1 -= (N1 - Ns) * du
-                pd1 += c_t * dv * dv
-            if MODE_SLIP:
-                pd1 += mu * N1 * (vEp if vEp > 0.0 else -vEp)  # abs(vEp), without the call
             sum_in += pin1
             sum_d += pd1
             if ax1 > axp or -ax1 > axp:
@@ -384,11 +391,11 @@ def make(k, drv_at):
 '''
 
 # The switch locator.  ``locate`` finds the first margin of one mode to fire inside a substep of size
-# ``h`` from ``st`` (``end``: _advance over it) and where: ``(theta, k)``, or ``(2.0, -1)`` if none
-# fires.  It is _margins and _locate inlined on plain floats, each trial computing only the terms of
-# forces its margin needs (they need neither the arm spring nor the drive), with the same arithmetic
-# in the same order; folded per mode and option like the hot loop (tests/test_wiper_model.py checks
-# it against _locate on the full _advance, bit for bit).
+# ``h`` from ``st`` (``end``: _advance over it, as _advance_powers gives it) and where: ``(theta, k)``,
+# or ``(2.0, -1)`` if none fires.  It is _margins and _locate inlined on plain floats, each trial
+# computing only the terms of forces its margin needs (they need neither the arm spring nor the
+# drive), with the same arithmetic in the same order; folded per mode and option like the hot loop
+# (tests/test_wiper_model.py checks it against _locate on the full _advance, bit for bit).
 _LOCATE_TEMPLATE = '''
 def make(k, drv_at):
     (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
@@ -411,7 +418,7 @@ def make(k, drv_at):
 
     def locate(st, h, s_, sg, N0, P0, Nc0, end):
         x, vx, y, vy, xE, vE, _, _, _, ax, ay, aE = st
-        st1, N1, P1, Nc1, _ = end
+        st1, N1, P1, Nc1 = end[:4]
         off = sg * l_lip * sin_f if LIP_FLIP else 0.0  # (lean_offset)
         best, best_k = 2.0, -1
         for which in range(n_margins):
@@ -641,29 +648,29 @@ class WiperStepper:
             self._drive.set_state(drive)
 
     # -- stepping ---------------------------------------------------------------------
-    def _switch(self, st, t_event, k):
-        """Apply the switch of margin ``k`` at state ``st``; returns the state with the new mode's
-        accelerations.  Stored energy that the switch removes is booked as released (dissipated)."""
+    def _switch(self, st, t_event, k, N, P):
+        """Apply the switch of margin ``k`` at state ``st`` (contact forces ``N, P``); returns
+        ``(state, N, P, Nc, release)``: the state with the new mode's accelerations and forces, and
+        the stored energy that the switch removes (booked in ``e_release``; the caller books it as
+        dissipated)."""
         c = self._c
         x, vx, y, vy, xE, vE, xB, vB, aB, _, _, _ = st
-        disc0 = (self.mode, self.s, self.sg)
-        e_before = _stored(c, disc0, st)
-        mode, s, sg, xE, vE = switch_mode(c, self.mode, self.s, self.sg, k, x, vx, xE, vE, self.N, self.P)
-        if mode == FLIGHT and self.mode != FLIGHT:
+        mode0, sg0 = self.mode, self.sg
+        e_before = stored_energy(c, mode0, sg0, x, vx, y, vy, xE, vE, xB)
+        mode, s, sg, xE, vE = switch_mode(c, mode0, self.s, sg0, k, x, vx, xE, vE, N, P)
+        if mode == FLIGHT and mode0 != FLIGHT:
             self.n_jump += 1
             if self.n_jump == 1:
                 self.t_first_jump = t_event
-        elif mode == SLIP and self.mode == STICK:
+        elif mode == SLIP and mode0 == STICK:
             self.n_slip += 1
         if self.events is not None:
-            self.events.append((t_event, self.mode, mode))
+            self.events.append((t_event, mode0, mode))
         ax, ay, aE, N, P, Nc = forces(c, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB)
-        self.mode, self.s, self.sg, self.N, self.P, self.Nc = mode, s, sg, N, P, Nc
-        st = (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE)
-        release = e_before - _stored(c, (mode, s, sg), st)
+        self.mode, self.s, self.sg = mode, s, sg
+        release = e_before - stored_energy(c, mode, sg, x, vx, y, vy, xE, vE, xB)
         self.e_release += release
-        self.e_diss += release
-        return st
+        return (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), N, P, Nc, release
 
     def step(self, t: float, dt: float, v_cmd: float) -> None:
         """Advance from time ``t`` by ``dt`` (s) with the drive command ``v_cmd`` (m/s) held."""
@@ -698,12 +705,8 @@ class WiperStepper:
             if i == n:
                 break
             # a substep with a switch
-            self.N, self.P, self.Nc = N, P, Nc
-            self.e_in, self.e_diss = e_in, e_diss
-            st = self._substep_switch(st, t + i * h, h, v_cmd, pin0, pd0, trial)
-            N, P, Nc = self.N, self.P, self.Nc
-            e_in, e_diss = self.e_in, self.e_diss
-            pin0, pd0 = self._pw
+            st, N, P, Nc, e_in, e_diss, pin0, pd0 = self._substep_switch(
+                st, t + i * h, h, v_cmd, N, P, Nc, e_in, e_diss, pin0, pd0, trial)
             if abs(st[9]) > axp:
                 axp = abs(st[9])
             if abs(st[10]) > ayp:
@@ -720,11 +723,13 @@ class WiperStepper:
             drv.end(t + dt)
         self.t = t + dt
 
-    def _substep_switch(self, st, t, h, v_cmd, pin0, pd0, end):
-        """One substep with a switch, as step() takes it (``end``: the hot loop's ``trial``): the
-        generic path (:meth:`_substep_generic`) with the switches found by the mode's locator
-        (:data:`_LOCATE_TEMPLATE`) and the substep advanced to them and on after them by the mode's
-        hot loop; the same bits."""
+    def _substep_switch(self, st, t, h, v_cmd, N, P, Nc, e_in, e_diss, pin0, pd0, end):
+        """One substep with a switch, as step() takes it, from state ``st`` (contact forces ``N, P,
+        Nc``; energy accounts ``e_in, e_diss``; powers ``pin0, pd0``; ``end``: the hot loop's
+        ``trial``).  Returns ``(state, N, P, Nc, e_in, e_diss, pin, pd)`` at the substep's end.
+        It is the generic path (:meth:`_substep_generic`) with the switches found by the mode's
+        locator (:data:`_LOCATE_TEMPLATE`) and the substep advanced to them and on after them by the
+        mode's hot loop; the same bits."""
         c = self._c
         drv = self._drive
         segments, locators = self._segments, self._locators
@@ -732,50 +737,44 @@ class WiperStepper:
         for n in range(MAX_EVENTS_PER_SUBSTEP):
             mode, s, sg = self.mode, self.s, self.sg
             if end is None:  # the hot loop clipped the contact force: _advance integrates it
-                end = _advance(c, (mode, s, sg), st, remaining, v_cmd, drv, t + remaining)
-            th, k = locators[mode](st, remaining, s, sg, self.N, self.P, self.Nc, end)
+                end = _advance_powers(c, (mode, s, sg), st, remaining, v_cmd, drv, t + remaining)
+            th, k = locators[mode](st, remaining, s, sg, N, P, Nc, end)
             if k < 0:  # no switch in the rest of the substep
-                st1, N1, P1, Nc1, pred = end
-                pin1, pd1 = self._pw = _powers(c, (mode, s, sg), pred, N1, P1)
-                self.e_in += 0.5 * remaining * (pin0 + pin1)
-                self.e_diss += 0.5 * remaining * (pd0 + pd1)
-                self.N, self.P, self.Nc = N1, P1, Nc1
-                return st1
+                st1, N1, P1, Nc1, _, pin1, pd1 = end
+                return (st1, N1, P1, Nc1, e_in + 0.5 * remaining * (pin0 + pin1),
+                        e_diss + 0.5 * remaining * (pd0 + pd1), pin1, pd1)
             hh = th * remaining
             if th != 1.0:  # _advance to the switch: the hot loop's substep of hh, which stops there
-                at = segments[mode](st, 0, 1, hh, t, v_cmd, s, sg, self.N, self.P, self.Nc,
-                                    0.0, 0.0, 0.0, 0.0, pin0, pd0)[11]
-                end = at if at is not None else _advance(c, (mode, s, sg), st, hh, v_cmd, drv, t + hh)
-            st_e, self.N, self.P, self.Nc, pred = end  # the state at the switch
-            pin1, pd1 = _powers(c, (mode, s, sg), pred, self.N, self.P)
-            self.e_in += 0.5 * hh * (pin0 + pin1)
-            self.e_diss += 0.5 * hh * (pd0 + pd1)
+                end = segments[mode](st, 0, 1, hh, t, v_cmd, s, sg, N, P, Nc, 0.0, 0.0, 0.0, 0.0, pin0, pd0)[11]
+                if end is None:
+                    end = _advance_powers(c, (mode, s, sg), st, hh, v_cmd, drv, t + hh)
+            st, N, P, _, _, pin1, pd1 = end  # the state at the switch
+            e_in += 0.5 * hh * (pin0 + pin1)
+            e_diss += 0.5 * hh * (pd0 + pd1)
             t += hh
-            st = self._switch(st_e, t, k)
-            pin0, pd0 = self._pw = _powers(c, (self.mode, self.s, self.sg), st, self.N, self.P)
+            st, N, P, Nc, release = self._switch(st, t, k, N, P)
+            e_diss += release
+            mode, s, sg = self.mode, self.s, self.sg
+            pin0, pd0 = powers(c, mode, s, sg, *st[:8], N, P)
             remaining -= hh
-            if remaining <= EVENT_TOL_S:
-                return st
-            if n + 1 == MAX_EVENTS_PER_SUBSTEP:  # (where _substep_generic stops too)
+            if remaining <= EVENT_TOL_S or n + 1 == MAX_EVENTS_PER_SUBSTEP:  # (_substep_generic stops there too)
                 break
             # the rest of the substep: the new mode's hot loop, to its end or to the next switch
-            i, st1, N1, P1, Nc1, _, _, _, _, pin1, pd1, end = segments[self.mode](
-                st, 0, 1, remaining, t, v_cmd, self.s, self.sg, self.N, self.P, self.Nc, 0.0, 0.0, 0.0, 0.0, pin0, pd0)
+            i, st1, N1, P1, Nc1, _, _, _, _, pin1, pd1, end = segments[mode](
+                st, 0, 1, remaining, t, v_cmd, s, sg, N, P, Nc, 0.0, 0.0, 0.0, 0.0, pin0, pd0)
             if i == 1:
-                self._pw = pin1, pd1
-                self.e_in += 0.5 * remaining * (pin0 + pin1)
-                self.e_diss += 0.5 * remaining * (pd0 + pd1)
-                self.N, self.P, self.Nc = N1, P1, Nc1
-                return st1
+                return (st1, N1, P1, Nc1, e_in + 0.5 * remaining * (pin0 + pin1),
+                        e_diss + 0.5 * remaining * (pd0 + pd1), pin1, pd1)
+        if remaining <= EVENT_TOL_S:
+            return st, N, P, Nc, e_in, e_diss, pin0, pd0
         raise StepError(
             f"more than {MAX_EVENTS_PER_SUBSTEP} contact switches inside one substep of {h!r} s at "
             f"t = {t!r} s: an accumulation of switches the model does not resolve; the step was not taken")
 
-    def _substep_generic(self, st, t, h, v_cmd, pin0, pd0, trial=None):
+    def _substep_generic(self, st, t, h, v_cmd, pin0, pd0):
         """One substep on the generic path (the reference of step()'s, on :mod:`~wiper_model.model`'s
         functions): locate and apply every switch inside it.
 
-        ``trial``: ``_advance`` over the whole substep if the caller has it.
         Returns the state at the substep's end; its contact forces are in ``self.N, P, Nc`` and
         its powers in ``self._pw``."""
         c = self._c
@@ -783,8 +782,7 @@ class WiperStepper:
         remaining = h
         for _ in range(MAX_EVENTS_PER_SUBSTEP):
             disc = (self.mode, self.s, self.sg)
-            end = trial or _advance(c, disc, st, remaining, v_cmd, drv, t + remaining)
-            trial = None
+            end = _advance(c, disc, st, remaining, v_cmd, drv, t + remaining)
             st1, N1, P1, Nc1, pred = end
             g1 = _margins(c, disc, st1, N1, P1, Nc1)
             g0 = None
@@ -808,7 +806,8 @@ class WiperStepper:
             self.e_in += 0.5 * hh * (pin0 + pin1)
             self.e_diss += 0.5 * hh * (pd0 + pd1)
             t += hh
-            st = self._switch(st_e, t, k)
+            st, self.N, self.P, self.Nc, release = self._switch(st_e, t, k, self.N, self.P)
+            self.e_diss += release
             pin0, pd0 = self._pw = _powers(c, (self.mode, self.s, self.sg), st, self.N, self.P)
             remaining -= hh
             if remaining <= EVENT_TOL_S:
