@@ -7,7 +7,8 @@ The v1 core is read from the git history (``--v1-rev``, the last commit before c
 v2) into a temporary package, so both cores are timed alternately in the same run.  The v2 step
 is the stepper's pure-Python hot loop (wiper_model/stepper.py; the numba engine is not timed
 here); the stepper's first run in a process includes compiling the hot loops of the modes it
-enters (10-20 ms each), the best-of-pairs ratios do not.
+enters (10-20 ms each): the speed-up over the reference is given against the best of 3 later runs
+and against the first; the best-of-pairs ratios do not include it.
 
     python benchmarks/bench_core.py [--t-end 20] [--dt 1e-3] [--v1-rev 72c01a6] [--pairs 5]
 """
@@ -56,13 +57,16 @@ def main(argv=None) -> int:
     ap.add_argument("--pairs", type=int, default=5, help="alternating v2/v1 timing pairs")
     args = ap.parse_args(argv)
     p = WiperParameters()
-    w_fast, fast = _timed(lambda: simulate(p, square_command, args.t_end, args.dt, record_events=True))
+    w_first, fast = _timed(lambda: simulate(p, square_command, args.t_end, args.dt, record_events=True))
+    w_fast = min(_timed(lambda: simulate(p, square_command, args.t_end, args.dt, record_events=True))[0]
+                 for _ in range(3))
     w_ref, ref = _timed(lambda: simulate_reference(p, square_command, args.t_end, args.dt))
     print(f"nominal run: {args.t_end:g} s simulated, outputs every {args.dt:g} s, "
           f"stepper substep {p.substep_s:g} s; reference {ref.info['solver']}")
-    print(f"stepper   wall {w_fast:8.3f} s   real-time factor {args.t_end / w_fast:8.1f}")
+    print(f"stepper   wall {w_fast:8.3f} s   real-time factor {args.t_end / w_fast:8.1f}   (best of 3; "
+          f"the process's first run, hot loops compiled: {w_first:.3f} s)")
     print(f"reference wall {w_ref:8.3f} s   real-time factor {args.t_end / w_ref:8.1f}")
-    print(f"speed-up (reference / stepper): {w_ref / w_fast:.1f}x")
+    print(f"speed-up (reference / stepper): {w_ref / w_fast:.1f}x (against the first run {w_ref / w_first:.1f}x)")
     for k in ("blade.ax", "blade.ay"):
         a, b = np.abs(fast[k]).max(), np.abs(ref[k]).max()
         print(f"peak |{k}|: stepper {a:.5f}  reference {b:.5f}  rel. diff {a / b - 1:+.2e}")
