@@ -208,7 +208,8 @@ def _check_step(dt, v_cmd):
 # margin of the mode (the caller takes that substep: _substep_switch).  It is _advance, forces,
 # event_margins and powers inlined on plain floats, with the same arithmetic in the same order
 # (tests/test_wiper_model.py checks it is bit-identical to the generic path; the numba kernel
-# wiper_model/_engine_kernel.py ports it line by line).  This is a template: _segment_maker folds
+# wiper_model/_engine_kernel.py ports its arithmetic, with the powers after the margin test
+# where this has them before it: the same bits, tests/test_wiper_engine.py).  This is a template: _segment_maker folds
 # the flags (one MODE_* true; the drive: DRIVE_TABLE, DRIVE_SERVO or neither for the ideal drive;
 # the _OPTIONS) out of it with wiper_model._specialise, so a substep runs no mode, drive or
 # option test.  ``make`` binds one stepper's coefficients (:class:`_Segments`).
