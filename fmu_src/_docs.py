@@ -241,6 +241,8 @@ mu_s N; FLIP &rarr; STICK on reaching a stop; &rarr; FLIGHT when min(k_n d + c_n
 below N_lo (<code>contact.N_lo</code>); FLIGHT &rarr; contact when it rises above N_hi
 (<code>contact.N_hi</code>). Switches are located inside the substep (regula falsi, 1e-10 s),
 never smoothed. <code>blade.lip_model = 'fixed'</code> removes the flip (the lip stays on its stop).
+With <code>'flip'</code> and tan(theta_F) &ge; mu_s the tip slips before the lip can leave its stop, so it
+never flips: initialization logs that as a warning (status warning, category logStatusWarning).
 <i>k_x</i>, <i>k_n</i> (<code>arm.k_x</code>, <code>contact.k_n</code>) are solved so that the
 stick-mode eigenfrequencies are <code>arm.f_stick_x</code> and <code>arm.f_stick_y</code> (paper:
 92.72 and 128.2 Hz). Drive: <code>'ideal'</code> gives x_B' = v_cmd; <code>'servo'</code> gives

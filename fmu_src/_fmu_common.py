@@ -463,6 +463,10 @@ class GuardedSlave(Fmi2Slave):
     def _extra_checks(self, values) -> list:
         return []
 
+    def _notes(self) -> tuple:
+        """Warnings about the built core's valid parameters (logged at initialization)."""
+        return ()
+
     # -- logging and errors -----------------------------------------------------------------
     def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
         """Queue a log message for the host, with ``%`` escaped as ``%%``.
@@ -533,6 +537,8 @@ class GuardedSlave(Fmi2Slave):
                                     + "; ".join(problems))
                 return
             self._time = self._start_time
+            for note in self._notes():
+                self.log(note, Fmi2Status.warning, "logStatusWarning")
             self._after_init()
             self._update_ready()
         except Exception as exc:  # noqa: BLE001

@@ -134,6 +134,9 @@ class WiperDynamics(GuardedSlave):
         self._derived = {name: float(getattr(params, attr)) for name, attr, _, _ in DERIVED}
         self._refresh()
 
+    def _notes(self) -> tuple:
+        return self._params.notes()
+
     @staticmethod
     def _current_key(name):
         return _OUTPUT_INDEX[name]

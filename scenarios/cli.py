@@ -40,6 +40,18 @@ def _out(args, text):
         print(text)
 
 
+def _warn_notes(args, specs) -> None:
+    """A ``warning:`` line for each distinct note of the runs' parameters (valid settings that
+    leave a chosen feature inert, :meth:`~wiper_model.params.WiperParameters.notes`)."""
+    count = {}
+    for spec in specs:
+        for note in spec.wiper_parameters().notes():
+            count[note] = count.get(note, 0) + 1
+    say = _info(args)
+    for note, n in count.items():
+        say(f"warning: {note}" + (f" ({n} of {len(specs)} runs)" if len(specs) > 1 else ""))
+
+
 def _progress_on(args) -> bool:
     return not (getattr(args, "no_progress", False) or getattr(args, "quiet", False))
 
@@ -180,6 +192,7 @@ def cmd_run(args) -> int:
     _check_fmu_dir(args)
     with closing(make_backend(_backend(args))) as be:
         spec = complete(sc, specs, be)[0]
+        _warn_notes(args, [spec])
         res = record_run(out, be, spec, progress=_progress_on(args), mdf=args.mdf)
     _out(args, f"{sc.name}: {spec.n_steps} steps of {spec.dt:g} s through {res.info['backend']}"
          + (f", shaper {spec.shaper.method} at {spec.shaper.f_hz:.5g} Hz, zeta {spec.shaper.zeta:.3g} ({spec.shaper.tuning})"
@@ -240,6 +253,7 @@ def cmd_sweep(args) -> int:
     backend_spec = _backend(args)
     with closing(make_backend(backend_spec)) as be:
         specs = complete_points(sc, specs, be)
+    _warn_notes(args, specs)
     say = _info(args)
     files = SweepFiles(out, sc, specs, args.resume, args.mdf, bool(args.dask), args.timeseries)
     todo = [i for i in range(len(specs)) if i not in files.results]

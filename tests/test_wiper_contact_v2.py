@@ -156,3 +156,7 @@ def test_a_lip_leaning_beyond_the_friction_angle_does_not_flip():
     # the calibrated friction (mu_s = 0.329 < tan(18.5 deg) = 0.335) cannot hold the tip: no flip at 18.5 deg
     cal = WiperParameters(theta_F_deg=18.5, lip_model="flip", drive_model="servo")
     assert not np.any(simulate(cal, square_command, 2.5, 1e-3)["contact.mode"] == FLIP)
+    # notes() says so exactly where the lip cannot flip, with the angle a flip needs
+    assert len(p.notes()) == 1 and "never flips" in p.notes()[0] and "contact.angle < 19.8 deg" in p.notes()[0]
+    assert len(cal.notes()) == 1 and "contact.angle < 18.21 deg or contact.mu_s > 0.3346" in cal.notes()[0]
+    assert q.notes() == () and cal.replace(lip_model="fixed").notes() == () and WiperParameters().notes() == ()

@@ -350,6 +350,20 @@ class WiperParameters:
         out["blade.lip_model"] = self.lip_model
         return out
 
+    def notes(self) -> tuple:
+        """Valid settings that leave a chosen feature inert: one sentence each, naming the
+        parameters and what would make the feature act (hosts show them as warnings)."""
+        out = []
+        tan_f = math.tan(math.radians(self.theta_F_deg))
+        if self.lip_model == "flip" and tan_f >= self.mu_s:
+            out.append(
+                f"blade.lip_model = 'flip' with tan(contact.angle) = tan({self.theta_F_deg:g} deg) = {tan_f:.4g} "
+                f">= contact.mu_s = {self.mu_s:.4g}: static friction cannot hold the lip tip against the "
+                f"force that turns the lip off its stop (N tan(contact.angle)), so the tip slips first and the "
+                f"lip never flips; a flip needs contact.angle < "
+                f"{math.degrees(math.atan(self.mu_s)):.4g} deg or contact.mu_s > {tan_f:.4g}")
+        return tuple(out)
+
     def replace(self, **changes) -> "WiperParameters":
         """A copy with some fields changed (validated again)."""
         kwargs = {f.name: getattr(self, f.name) for f in fields(self)}
