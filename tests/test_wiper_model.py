@@ -424,6 +424,75 @@ def test_the_switch_substep_is_the_generic_substep_bit_for_bit(name, monkeypatch
         assert max(switches) >= 2, switches  # a landing and the tip caught in one substep
 
 
+@pytest.mark.parametrize("name", sorted(SWITCH_RUNS))
+def test_the_output_row_is_the_generic_output_row_bit_for_bit(name):
+    """output_row (diagnostics' and lip_angle's constants kept, the mode's folded stored energy) must
+    give what _output_row_generic (on diagnostics, lip_angle and stored_energy) gives, every bit, after
+    every step of a run."""
+    st = WiperStepper(WiperParameters(**SWITCH_RUNS[name]))
+    seen = set()
+    for i in range(2000):
+        st.step(i * 1e-3, 1e-3, square_command(i * 1e-3, stroke_s=0.3))
+        got, want = st.output_row(), st._output_row_generic()
+        assert repr(got) == repr(want), (i, st.mode)  # repr: every bit of a float (and -0.0 != 0.0)
+        seen.add(st.mode)
+    assert seen >= ({STICK, SLIP, FLIP} if st._c.flip else {STICK, SLIP}), seen
+    if name in ("ideal-jumps-flip", "slope-arm-y-flip"):
+        assert FLIGHT in seen, seen
+
+
+def _fold_checked(fn, *args):
+    """``fn(*args)``, or the type of the exception it raises (both sides must raise the same)."""
+    try:
+        return fn(*args)
+    except ArithmeticError as exc:
+        return type(exc)
+
+
+@pytest.mark.parametrize("name", sorted(SWITCH_RUNS))
+def test_the_folded_stored_energy_and_forces_powers_are_the_model_s_bit_for_bit(name, monkeypatch):
+    """Each mode's folded stored energy must be model.stored_energy, and its forces_powers model.forces
+    and then model.powers with the N, P forces gives, every bit: at every step's end state and at every
+    switch's state (as _switch_powers takes it, in the mode it leaves and the one it enters), evaluated in
+    every mode on both stops."""
+    from wiper_model import stepper
+    from wiper_model.model import forces, powers, stored_energy
+
+    p = WiperParameters(**SWITCH_RUNS[name])
+    st = WiperStepper(p)
+    c = st._c
+    checked = {"state": 0, "switch": 0}
+
+    def check(kind, s, state):
+        x, vx, y, vy, xE, vE, xB, vB = state[:8]
+        for mode in (STICK, SLIP, FLIGHT, FLIP):
+            for sg in (1.0, -1.0):
+                got = _fold_checked(st._stored_e[mode], sg, x, vx, y, vy, xE, vE, xB)
+                want = _fold_checked(stored_energy, c, mode, sg, x, vx, y, vy, xE, vE, xB)
+                assert repr(got) == repr(want), (kind, mode, sg, state)
+                got = _fold_checked(st._forces_powers[mode], s, sg, x, vx, y, vy, xE, vE, xB, vB)
+                f = _fold_checked(forces, c, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB)
+                want = f if isinstance(f, type) else f + powers(c, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB, f[3], f[4])
+                assert repr(got) == repr(want), (kind, mode, sg, state)
+        checked[kind] += 1
+
+    fast = stepper.WiperStepper._switch_powers
+
+    def switch_powers(self, state, t_event, k, N, P):
+        check("switch", self.s, state)
+        out = fast(self, state, t_event, k, N, P)
+        check("switch", self.s, out[0])
+        return out
+
+    monkeypatch.setattr(stepper.WiperStepper, "_switch_powers", switch_powers)
+    modes = set()
+    for i in range(1200):
+        st.step(i * 1e-3, 1e-3, square_command(i * 1e-3, stroke_s=0.3))
+        check("state", st.s, st._st)
+        modes.add(st.mode)
+    assert checked["switch"] > 0 and modes >= {STICK, SLIP}, (checked, modes)
+
+
 @pytest.mark.parametrize("lip", ["fixed", "flip"])
 def test_switch_mode_s_target_table_is_event_margins_targets(lip):
     """model.switch_mode looks the target of a margin up in MARGIN_TARGETS: it must be event_margins'."""

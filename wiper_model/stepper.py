@@ -33,7 +33,10 @@ Speed: the hot loop (``_SEGMENT_TEMPLATE``) is one template folded per mode and 
 locates it with the mode's switch locator (``_LOCATE_TEMPLATE``, folded the same way: the margins,
 and the regula falsi on the terms of ``forces`` the located margin needs) and advances to it and
 on from it with the hot loops; it matches the generic path (``_substep_generic`` on
-:func:`~wiper_model.model.forces`) bit for bit.
+:func:`~wiper_model.model.forces`) bit for bit.  The switch itself (``_switch_powers``) evaluates the
+stored energy and the new mode's forces and powers with templates folded the same way
+(``_STORED_TEMPLATE``, ``_FORCES_POWERS_TEMPLATE``), and ``output_row`` the mode's folded stored
+energy with the other outputs' constants kept: the model's functions' bits.
 """
 from __future__ import annotations
 
@@ -496,6 +499,109 @@ def make(k, drv_at):
     return locate
 '''
 
+# The stored energy.  ``stored`` is model.stored_energy of one mode on plain floats, with the same
+# arithmetic in the same order, folded per mode and option like the hot loop and bound to one
+# stepper's coefficients (:class:`_StoredEnergies`): what output_row and _switch evaluate
+# (tests/test_wiper_model.py checks it against stored_energy, bit for bit).
+_STORED_TEMPLATE = '''
+def make(k, drv_at):
+    (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
+     tan_f, mu_k, dmu, ivs, v_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
+    sqrt = math_sqrt
+    hk_t, hk_n = 0.5 * k_t, 0.5 * k_n  # (0.5 * k * q * q is (0.5 * k) * q * q)
+
+    def stored(sg, x, vx, y, vy, xE, vE, xB):
+        u = y - tg * x
+        e = x + u * th - xB
+        E = 0.5 * (m_x * vx * vx + m_y * vy * vy + m_l * vE * vE + k_x * e * e + k_y * u * u)
+        d = -u
+        if MODE_FLIP:  # (model.flip_geometry)
+            sphi = (x - xE) / l_lip
+            cphi = sqrt(max(0.0, 1.0 - sphi * sphi))
+            d += l_lip * (cphi - cos_f)
+        else:
+            if LIP_FLIP:
+                q = x - sg * l_lip * sin_f - xE  # (model.lean_offset)
+            else:  # x - 0.0 is x, every bit
+                q = x - xE
+            E += hk_t * q * q
+        if not MODE_FLIGHT and d > 0.0:
+            E += hk_n * d * d
+        return E
+
+    return stored
+'''
+
+# The forces and powers at a switch.  ``forces_powers`` is model.forces of one mode and then model.powers
+# at the same state with the contact forces forces gives, on plain floats, each with its arithmetic in
+# its order, powers taking the terms they share from forces (the same expressions of the same values):
+# the new mode's evaluation at a switch (_switch_powers).  Folded per mode and option like the hot loop
+# (tests/test_wiper_model.py checks it against forces and powers, bit for bit).
+_FORCES_POWERS_TEMPLATE = '''
+def make(k, drv_at):
+    (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
+     tan_f, mu_k, dmu, ivs, v_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
+    exp, sqrt = math_exp, math_sqrt
+
+    def forces_powers(s, sg, x, vx, y, vy, xE, vE, xB, vB):
+        # model.forces: (ax, ay, aE, N, P, Nc)
+        u = y - tg * x
+        du = vy - tg * vx
+        d = -u
+        dd = -du
+        if MODE_FLIP:  # (model.flip_geometry)
+            sphi = (x - xE) / l_lip
+            cphi = sqrt(max(0.0, 1.0 - sphi * sphi))
+            tphi = sphi / cphi
+            d += l_lip * (cphi - cos_f)
+            dd -= tphi * vx
+        Ns = k_n * d
+        Nr = Ns + c_n * dd
+        Nc = Nr if Nr < Ns else Ns
+        if MODE_FLIGHT:
+            N = 0.0
+        else:
+            N = 0.0 if d <= 0.0 or Nr < 0.0 else Nr
+        de = vx + du * th - vB
+        Fa = k_x * (x + u * th - xB) + c_x * de
+        if MODE_FLIP:
+            P = -N * tphi
+            aE = 0.0
+        else:
+            dv = vx - vE
+            if LIP_FLIP:
+                P = k_t * (x - sg * l_lip * sin_f - xE) + c_t * dv  # (model.lean_offset)
+            else:  # x - 0.0 is x, every bit
+                P = k_t * (x - xE) + c_t * dv
+            if MODE_SLIP:
+                if STRIBECK:  # (model.friction_coefficient at abs(vE))
+                    r = abs(vE) * ivs
+                    mu = mu_k + dmu * exp(-r * r)
+                else:
+                    mu = mu_k
+                aE = (P - s * mu * N) / m_l
+            elif MODE_FLIGHT:
+                aE = P / m_l
+            else:
+                aE = 0.0
+        kyu = k_y * u
+        fy = -Fa * th - kyu - c_y * vy - F_y0 + N
+        ax = (-Fa - F_x0 - P + tg * (th * Fa + kyu - N)) / m_x
+        ay = fy / m_y
+        # model.powers at the same state with these N, P: (p_in, p_d)
+        p_in = -Fa * vB - F_x0 * vx - F_y0 * vy
+        p_d = c_x * de * de + c_y * vy * vy
+        if not MODE_FLIGHT and d > 0.0:
+            p_d += (N - Ns) * dd
+        if not MODE_FLIP:
+            p_d += c_t * dv * dv
+            if MODE_SLIP:
+                p_d += mu * N * abs(vE)
+        return ax, ay, aE, N, P, Nc, p_in, p_d
+
+    return forces_powers
+'''
+
 _MODES = (STICK, SLIP, FLIGHT, FLIP)
 #: the template's option flags: the Stribeck curve, the lip flip model, a sloped glass and the
 #: arm's normal spring and damper (each false folds away terms that are zero)
@@ -528,6 +634,20 @@ def _locate_maker(mode: int, drive: str, options: tuple):
     name = f"<wiper_model.stepper switch locator: {MODE_NAMES[mode]}, {'+'.join(options) or 'no options'}>"
     ns = dict(_TEMPLATE_NAMESPACE, EVENT_TOL_S=EVENT_TOL_S)
     return specialise(_LOCATE_TEMPLATE, _flags(mode, drive, options), name, ns)["make"]
+
+
+@functools.lru_cache(maxsize=None)
+def _stored_maker(mode: int, drive: str, options: tuple):
+    """``make(k, drv_at)`` of the stored energy folded for :func:`_flags` (compiled once per process)."""
+    name = f"<wiper_model.stepper stored energy: {MODE_NAMES[mode]}, {'+'.join(options) or 'no options'}>"
+    return specialise(_STORED_TEMPLATE, _flags(mode, drive, options), name, _TEMPLATE_NAMESPACE)["make"]
+
+
+@functools.lru_cache(maxsize=None)
+def _forces_powers_maker(mode: int, drive: str, options: tuple):
+    """``make(k, drv_at)`` of the forces and powers folded for :func:`_flags` (compiled once per process)."""
+    name = f"<wiper_model.stepper forces and powers: {MODE_NAMES[mode]}, {'+'.join(options) or 'no options'}>"
+    return specialise(_FORCES_POWERS_TEMPLATE, _flags(mode, drive, options), name, _TEMPLATE_NAMESPACE)["make"]
 
 
 def _stribeck_cut(c) -> float:
@@ -579,6 +699,18 @@ class _Locators(_Segments):
     maker = staticmethod(_locate_maker)
 
 
+class _StoredEnergies(_Segments):
+    """The stored energy of each mode, like :class:`_Segments`."""
+
+    maker = staticmethod(_stored_maker)
+
+
+class _ForcesPowers(_Segments):
+    """The forces and powers of each mode, like :class:`_Segments`."""
+
+    maker = staticmethod(_forces_powers_maker)
+
+
 class WiperStepper:
     """Advance the wiper model by arbitrary steps with internal substeps.
 
@@ -597,6 +729,11 @@ class WiperStepper:
         self._drive = drive_for(params)
         self._segments = _Segments(self._c, self._drive)
         self._locators = _Locators(self._c, self._drive)
+        self._stored_e = _StoredEnergies(self._c, self._drive)
+        self._forces_powers = _ForcesPowers(self._c, self._drive)
+        # output_row's constants: diagnostics' parameters and lip_angle's lean off FLIP
+        self._diag = (params.l, params.k_a, params.k_c, params.theta_G, params.tan_h)
+        self._lean_phi = math.asin(self._c.sin_f) if self._c.flip else None
         self._ideal = self._drive is None and not self._c.servo
         self._dt = self._n = self._h = None  # the last step's dt, its number of substeps and their size
         self.reset()
@@ -656,9 +793,31 @@ class WiperStepper:
         dissipated)."""
         c = self._c
         x, vx, y, vy, xE, vE, xB, vB, aB, _, _, _ = st
-        mode0, sg0 = self.mode, self.sg
-        e_before = stored_energy(c, mode0, sg0, x, vx, y, vy, xE, vE, xB)
-        mode, s, sg, xE, vE = switch_mode(c, mode0, self.s, sg0, k, x, vx, xE, vE, N, P)
+        e_before = stored_energy(c, self.mode, self.sg, x, vx, y, vy, xE, vE, xB)
+        mode, s, sg, xE, vE = self._switch_mode(st, t_event, k, N, P)
+        ax, ay, aE, N, P, Nc = forces(c, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB)
+        release = e_before - stored_energy(c, mode, sg, x, vx, y, vy, xE, vE, xB)
+        self.e_release += release
+        return (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), N, P, Nc, release
+
+    def _switch_powers(self, st, t_event, k, N, P):
+        """:meth:`_switch` and the powers after it, ``(state, N, P, Nc, release, p_in, p_d)``, on the
+        modes' folded stored energies and forces and powers: the same bits as :meth:`_switch` and
+        :func:`~wiper_model.model.powers` at its state."""
+        x, vx, y, vy, xE, vE, xB, vB, aB, _, _, _ = st
+        stored = self._stored_e
+        e_before = stored[self.mode](self.sg, x, vx, y, vy, xE, vE, xB)
+        mode, s, sg, xE, vE = self._switch_mode(st, t_event, k, N, P)
+        ax, ay, aE, N, P, Nc, p_in, p_d = self._forces_powers[mode](s, sg, x, vx, y, vy, xE, vE, xB, vB)
+        release = e_before - stored[mode](sg, x, vx, y, vy, xE, vE, xB)
+        self.e_release += release
+        return (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), N, P, Nc, release, p_in, p_d
+
+    def _switch_mode(self, st, t_event, k, N, P):
+        """The discrete state after margin ``k`` fired at state ``st`` (:func:`~wiper_model.model.switch_mode`),
+        taken with its counters and event; returns ``(mode, s, sg, xE, vE)``."""
+        mode0 = self.mode
+        mode, s, sg, xE, vE = switch_mode(self._c, mode0, self.s, self.sg, k, st[0], st[1], st[4], st[5], N, P)
         if mode == FLIGHT and mode0 != FLIGHT:
             self.n_jump += 1
             if self.n_jump == 1:
@@ -667,11 +826,8 @@ class WiperStepper:
             self.n_slip += 1
         if self.events is not None:
             self.events.append((t_event, mode0, mode))
-        ax, ay, aE, N, P, Nc = forces(c, mode, s, sg, x, vx, y, vy, xE, vE, xB, vB)
         self.mode, self.s, self.sg = mode, s, sg
-        release = e_before - stored_energy(c, mode, sg, x, vx, y, vy, xE, vE, xB)
-        self.e_release += release
-        return (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE), N, P, Nc, release
+        return mode, s, sg, xE, vE
 
     def step(self, t: float, dt: float, v_cmd: float) -> None:
         """Advance from time ``t`` by ``dt`` (s) with the drive command ``v_cmd`` (m/s) held."""
@@ -753,10 +909,9 @@ class WiperStepper:
             e_in += 0.5 * hh * (pin0 + pin1)
             e_diss += 0.5 * hh * (pd0 + pd1)
             t += hh
-            st, N, P, Nc, release = self._switch(st, t, k, N, P)
+            st, N, P, Nc, release, pin0, pd0 = self._switch_powers(st, t, k, N, P)
             e_diss += release
             mode, s, sg = self.mode, self.s, self.sg
-            pin0, pd0 = powers(c, mode, s, sg, *st[:8], N, P)
             remaining -= hh
             if remaining <= EVENT_TOL_S or n + 1 == MAX_EVENTS_PER_SUBSTEP:  # (_substep_generic stops there too)
                 break
@@ -824,7 +979,25 @@ class WiperStepper:
         return _stored(self._c, (self.mode, self.s, self.sg), st), self.e_in, self.e_diss
 
     def output_row(self) -> tuple:
-        """The current outputs in :data:`OUTPUT_SPECS` order (the values :meth:`outputs` names)."""
+        """The current outputs in :data:`OUTPUT_SPECS` order (the values :meth:`outputs` names).
+
+        :meth:`_output_row_generic` on the model's functions, with their constants kept: diagnostics'
+        arithmetic on its parameters, lip_angle's ``asin`` of the lean off FLIP, the mode's folded
+        stored energy (the same bits, tests/test_wiper_model.py)."""
+        x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = self._st
+        P, mode, sg = self.P, self.mode, self.sg
+        l, k_a, k_c, theta_G, tan_h = self._diag
+        if mode == FLIP:
+            phi = lip_angle(self._c, mode, sg, x, xE)
+        else:
+            lean = self._lean_phi
+            phi = 0.0 if lean is None else sg * lean
+        return (x, y, vx, vy, ax, ay, P * l / k_a, P / k_c, x + (y - theta_G * x) * tan_h - xB, self.N, P, mode,
+                xE, self.n_slip, self.n_jump, xB, vB, aB, self.ax_peak, self.ay_peak, vE, phi,
+                self._stored_e[mode](sg, x, vx, y, vy, xE, vE, xB), self.e_in, self.e_diss)
+
+    def _output_row_generic(self) -> tuple:
+        """:meth:`output_row` on the model's functions (its reference)."""
         x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE = self._st
         c, P, mode, sg = self._c, self.P, self.mode, self.sg
         theta_a, delta_c, e = diagnostics(self.params, x, y, xB, P)
