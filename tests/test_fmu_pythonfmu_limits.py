@@ -33,7 +33,13 @@ def run_case(case, fmu):
 @pytest.mark.parametrize("case", ["missing_resources", "resource_uri_without_authority",
                                   "percent_encoded_path", "fatal_then_gc"])
 def test_pythonfmu_segfaults(trivial_fmu, case):
-    r = run_case(case, trivial_fmu)
+    # fatal_then_gc is a use after free: whether the freed instance's memory was reused by then
+    # decides between the crash and a call that fails (once in a fresh venv the next call answered
+    # fmi2Fatal instead), so it gets three tries; a pythonfmu that fixed it crashes in none
+    for _ in range(3 if case == "fatal_then_gc" else 1):
+        r = run_case(case, trivial_fmu)
+        if r.returncode == -signal.SIGSEGV:
+            break
     assert r.returncode == -signal.SIGSEGV, (r.returncode, r.stdout, r.stderr)
     if case == "fatal_then_gc":
         assert "doStep status 4" in r.stdout and "gc.collect() done" in r.stdout
