@@ -206,6 +206,14 @@ def _check_step(dt, v_cmd):
         raise StepError(f"v_cmd = {v_cmd!r} is not allowed: must be a finite number (m/s)")
 
 
+#: The first lines of every template below: ``make`` binds one stepper's coefficients (the order of
+#: :func:`_loop_config`'s ``k``) to the names the template uses.
+_MAKE_HEAD = '''
+def make(k, drv_at):
+    (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
+     tan_f, mu_k, dmu, ivs, v_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
+'''
+
 # The hot loop.  ``segment`` runs substeps ``i .. n-1`` of one step (size ``h``, starting at ``t0``)
 # in one mode and returns at the step's end or before the first substep whose end would fire a
 # margin of the mode (the caller takes that substep: _substep_switch).  It is _advance, forces,
@@ -216,10 +224,7 @@ def _check_step(dt, v_cmd):
 # the flags (one MODE_* true; the drive: DRIVE_TABLE, DRIVE_SERVO or neither for the ideal drive;
 # the _OPTIONS) out of it with wiper_model._specialise, so a substep runs no mode, drive or
 # option test.  ``make`` binds one stepper's coefficients (:class:`_Segments`).
-_SEGMENT_TEMPLATE = '''
-def make(k, drv_at):
-    (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
-     tan_f, mu_k, dmu, ivs, v_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
+_SEGMENT_TEMPLATE = _MAKE_HEAD + '''\
     exp, sqrt = math_exp, math_sqrt
 
     def segment(st, i, n, h, t0, v_cmd, s_, sg, N, P, Nc, axp, ayp, e_in, e_diss, pin0, pd0):
@@ -400,10 +405,7 @@ def make(k, drv_at):
 # computing only the terms of forces its margin needs (they need neither the arm spring nor the
 # drive), with the same arithmetic in the same order; folded per mode and option like the hot loop
 # (tests/test_wiper_model.py checks it against _locate on the full _advance, bit for bit).
-_LOCATE_TEMPLATE = '''
-def make(k, drv_at):
-    (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
-     tan_f, mu_k, dmu, ivs, v_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
+_LOCATE_TEMPLATE = _MAKE_HEAD + '''\
     exp, sqrt = math_exp, math_sqrt
     n_margins = (3 if LIP_FLIP else 2) if MODE_STICK else 2 if MODE_SLIP else 3 if MODE_FLIP else 1
 
@@ -503,10 +505,7 @@ def make(k, drv_at):
 # arithmetic in the same order, folded per mode and option like the hot loop and bound to one
 # stepper's coefficients (:class:`_StoredEnergies`): what output_row and _switch evaluate
 # (tests/test_wiper_model.py checks it against stored_energy, bit for bit).
-_STORED_TEMPLATE = '''
-def make(k, drv_at):
-    (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
-     tan_f, mu_k, dmu, ivs, v_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
+_STORED_TEMPLATE = _MAKE_HEAD + '''\
     sqrt = math_sqrt
     hk_t, hk_n = 0.5 * k_t, 0.5 * k_n  # (0.5 * k * q * q is (0.5 * k) * q * q)
 
@@ -537,10 +536,7 @@ def make(k, drv_at):
 # its order, powers taking the terms they share from forces (the same expressions of the same values):
 # the new mode's evaluation at a switch (_switch_powers).  Folded per mode and option like the hot loop
 # (tests/test_wiper_model.py checks it against forces and powers, bit for bit).
-_FORCES_POWERS_TEMPLATE = '''
-def make(k, drv_at):
-    (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_s, N_lo, N_hi, m_l, c_t,
-     tan_f, mu_k, dmu, ivs, v_cut, l_lip, sin_f, cos_f, w2, zw2, nk_n) = k
+_FORCES_POWERS_TEMPLATE = _MAKE_HEAD + '''\
     exp, sqrt = math_exp, math_sqrt
 
     def forces_powers(s, sg, x, vx, y, vy, xE, vE, xB, vB):
