@@ -1,5 +1,5 @@
 """Print the model facts quoted in docs/model.md (modal frequencies, drive reversal, servo scan,
-the lip flip at two contact angles, where the energy balance's error accrues) and draw the
+the lip flip at two contact angles, where the energy balance's error accrues and in which terms) and draw the
 lip-flip figure.
 
     python benchmarks/model_facts.py [--figure docs/img/fig_lip_flip.png]
@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from wiper_model import MODE_NAMES, WiperParameters, WiperStepper, modal_analysis, simulate, square_command
+from wiper_model.model import FLIGHT, lean_offset
 
 #: The v2 choices before the calibration (servo drive, lip flip, chosen friction and damping): the
 #: servo scan and the lip-flip figure of docs/model.md are run with them, the rest with the defaults.
@@ -47,6 +48,50 @@ def energy_balance_by_mode(params, t_end=2.2, refine=(), r=4):
         by_mode[key] = by_mode.get(key, 0.0) + bal - prev
         prev, worst = bal, max(worst, abs(bal))
     return worst / e_in, by_mode
+
+
+#: The energy terms :func:`flight_error_by_term` splits a flight substep's balance into.
+TERMS = ("arm kinetic x", "arm kinetic y", "lip tip kinetic", "arm spring", "arm normal spring",
+         "lip spring", "input", "dissipated")
+
+
+def _terms(st):
+    """The stepper's energy terms (J), in the order of :data:`TERMS`, the input with the sign it has
+    in the balance (stored - stored(0) - input + dissipated)."""
+    c = st._c
+    x, vx, y, vy, xE, vE, xB = st._st[:7]
+    u = y - c.theta_g * x
+    e = x + u * c.tan_h - xB
+    q = x - lean_offset(c, st.sg) - xE
+    return np.array([0.5 * c.m_x * vx * vx, 0.5 * c.m_y * vy * vy, 0.5 * c.m_l * vE * vE, 0.5 * c.k_x * e * e,
+                     0.5 * c.k_y * u * u, 0.5 * c.k_t * q * q, -st.e_in, st.e_diss])
+
+
+def flight_error_by_term(params, t_end=2.2, r=16):
+    """Which terms carry the balance error of the substeps in flight: ``(n, {term: J})``.
+
+    Every substep that starts and ends in FLIGHT is taken twice from the same state, as one substep
+    and as ``r`` substeps ``r`` times smaller; the sum over them of (one substep - the refined
+    ones) of each term of :data:`TERMS` is that term's share of flight's local integration error
+    (their sum is flight's share of :func:`energy_balance_by_mode`, up to the refined run's own)."""
+    h = params.substep_s
+    st = WiperStepper(params)
+    acc, n = np.zeros(len(TERMS)), 0
+    for i in range(int(round(t_end / h))):
+        t, v = i * h, square_command(i * h)
+        if st.mode == FLIGHT:
+            s0, a = st.get_state(), _terms(st)
+            st.step(t, h, v)
+            coarse, mode1 = _terms(st) - a, st.mode
+            st.set_state(s0)
+            for j in range(r):
+                st.step(t + j * h / r, h / r, v)
+            if mode1 == FLIGHT and st.mode == FLIGHT:
+                acc += coarse - (_terms(st) - a)
+                n += 1
+            st.set_state(s0)
+        st.step(t, h, v)
+    return n, dict(zip(TERMS, acc))
 
 
 def flip_figure(runs, t0=1.05, t1=1.30):
@@ -140,6 +185,14 @@ def main(argv=None) -> int:
         what = f"substep {h:g} s" + ("" if not refine else ", every substep refined 4x" if len(refine) == 4 else
                                       f", {'+'.join(MODE_NAMES[m] for m in refine)} substeps refined 4x")
         print(f"  {what:45s} {worst:.2e}  " + "  ".join(f"{k} {v:+.2e}" for k, v in sorted(by_mode.items())))
+    print("flight's share split by term (each flight substep once and as 16 substeps 16x smaller; "
+          "one - refined, summed, J):")
+    for kw in ({}, {"F0": 2.0}):
+        q = WiperParameters(drive_model="ideal", lip_model="flip", **kw)
+        n, by_term = flight_error_by_term(q)
+        label = "ideal step, flip" + (f", F0 {kw['F0']:g} N" if kw else "")
+        print(f"  {label}: {n} flight substeps, sum {sum(by_term.values()):+.2e}  "
+              + "  ".join(f"{k} {v:+.2e}" for k, v in by_term.items() if v != 0.0))
     if args.figure:
         flip_figure(runs).savefig(args.figure, dpi=110)
         print(f"wrote {args.figure}")
