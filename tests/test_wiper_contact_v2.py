@@ -97,9 +97,10 @@ def test_energy_balance_error_is_second_order_in_the_substep(monkeypatch):
 
 
 def test_the_cut_takes_flight_and_the_window_after_a_switch_in_substeps_of_the_rule():
-    """In flight and up to fine_window after a switch a substep h is taken as r = fine_substeps
-    substeps of h / r (every bit as r steps of h / r with the cut off); elsewhere as one."""
-    from wiper_model.scheme import OMEGA_H_FINE, fine_substeps, fine_window
+    """In flight, in slip below fine_slip_speed and up to fine_window after a switch a substep h is
+    taken as r = fine_substeps substeps of h / r (every bit as r steps of h / r with the cut off);
+    elsewhere as one."""
+    from wiper_model.scheme import OMEGA_H_FINE, fine_slip_speed, fine_substeps, fine_window
 
     p = WiperParameters(drive_model="ideal", F0=2.0)
     c = coeffs(p)
@@ -107,6 +108,7 @@ def test_the_cut_takes_flight_and_the_window_after_a_switch_in_substeps_of_the_r
     r = fine_substeps(c, h)
     assert r == 8 and h / r * math.sqrt(c.k_t / c.m_l) <= OMEGA_H_FINE and fine_substeps(c, h / r) == 1
     assert fine_window(c) == pytest.approx(1 / 94.3, rel=0.01)  # the arm's stick x-mode period
+    assert fine_slip_speed(c) == 2 * p.v_s and fine_slip_speed(coeffs(p.replace(stribeck_ratio=1.0))) == 0.0
     seen = {}
     for i in range(26000):
         if i % 13000 == 0:  # 1.3 s of the ideal step at 2 N (mostly in flight), then at 8.3 N
@@ -119,15 +121,18 @@ def test_the_cut_takes_flight_and_the_window_after_a_switch_in_substeps_of_the_r
         after = st.get_state()
         if after[2] != mode or after[8:10] != before[8:10] or before[1][7] != v:
             continue  # a switch or a command change in it: the hot-loop test holds those
-        cut = mode == FLIGHT or t < t_fine
-        st.set_state(before[:-1] + (-math.inf,))  # the cut off
+        zone = mode == SLIP and abs(before[1][5]) < fine_slip_speed(c)
+        cut = mode == FLIGHT or t < t_fine or zone
+        st.set_state(before[:-1] + (-math.inf,))  # the window off
         k = r if cut else 1
         for j in range(k):
             st.step(t + j * (h / k), h / k, v)
         assert repr(st.get_state()[1]) == repr(after[1]), (i, cut)
         seen[cut, MODE_NAMES[mode]] = seen.get((cut, MODE_NAMES[mode]), 0) + 1
+        if zone and not (mode == FLIGHT or t < t_fine):
+            seen["zone only"] = seen.get("zone only", 0) + 1
         st.set_state(after)
-    assert {(True, "flight"), (True, "stick"), (True, "slip"), (False, "slip")} <= set(seen), seen
+    assert {(True, "flight"), (True, "stick"), (True, "slip"), (False, "slip"), "zone only"} <= set(seen), seen
 
 
 def test_ideal_step_with_the_rigid_flip_converges_at_the_default_substep(monkeypatch):

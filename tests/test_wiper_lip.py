@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from test_wiper_model import _ring
-from wiper_model import FLIP, STICK, WiperParameters, WiperStepper, modal_analysis, simulate, square_command
+from wiper_model import FLIP, SLIP, STICK, WiperParameters, WiperStepper, modal_analysis, simulate, square_command
 from wiper_model.model import coeffs, lip_attitude, stop_law, stored_energy
 
 
@@ -113,6 +113,31 @@ def test_the_ideal_step_converges_at_the_default_substep(monkeypatch):
             assert abs(int(a[k][-1]) - int(b[k][-1])) <= 0.05 * max(int(b[k][-1]), 1), k
         for k in ("blade.ax_peak", "blade.ay_peak"):
             assert a[k][-1] == pytest.approx(b[k][-1], rel=0.02), k
+
+
+def test_the_re_stick_after_a_ramp_reversal_converges_at_the_default_substep(monkeypatch):
+    """Under the default ramp the tip snaps to rest through the Stribeck zone, where the curve's
+    slope makes its slip equation unstable (scheme.SLIP_FINE): with that zone cut, the switches
+    around the second reversal (a re-stick, a break-away, a re-stick and a brief grazing slip) are
+    the same at h and h/4, within 5 us (the grazing slip within 30 us); without it the default substep times the first re-stick
+    55 us late and misses the grazing slip."""
+    from wiper_model import scheme
+
+    p = WiperParameters(lip_model="flip")
+
+    def switches(params):
+        r = simulate(params, square_command, 2.2, 1e-3, record_events=True)
+        return [(t, to) for t, frm, to in r.info["events"] if t > 2.1], int(r["contact.n_slip"][-1])
+
+    fine, n_fine = switches(p.replace(max_substep_s=p.substep_s / 4))
+    ours, n_ours = switches(p)
+    assert [to for _, to in fine] == [STICK, SLIP, STICK, SLIP, STICK] and n_ours == n_fine
+    assert [to for _, to in ours] == [to for _, to in fine]
+    err = [abs(a[0] - b[0]) for a, b in zip(ours, fine)]
+    assert max(err[:3]) < 5e-6 and max(err[3:]) < 3e-5, err  # (a grazing crossing is timed less sharply)
+    monkeypatch.setattr(scheme, "SLIP_FINE", 0.0)
+    off, n_off = switches(p)
+    assert n_off == n_fine - 1 and off[0][0] - fine[0][0] > 2e-5
 
 
 def test_the_rigid_flip_is_the_stiff_stop_limit():

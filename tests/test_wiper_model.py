@@ -159,7 +159,7 @@ def test_flip_run_flips_the_lip_once_per_reversal_and_does_not_jump(flip_run):
 
 
 def test_nominal_run_keeps_the_lip_on_its_stop_and_slides_mid_stroke(nominal_run):
-    """The defaults (the calibration's closest fit): lip fixed, so no flip and no jump; mid-stroke the
+    """The defaults (the calibration's fit): lip fixed, so no flip and no jump; mid-stroke the
     lip tip slides with the command, and it sticks about twice per reversal."""
     r = nominal_run
     mode = r["contact.mode"]
@@ -172,15 +172,15 @@ def test_nominal_run_keeps_the_lip_on_its_stop_and_slides_mid_stroke(nominal_run
 
 
 def test_nominal_peaks_guard_the_documented_numbers(nominal_run, flip_run):
-    # docs/model.md and the README quote these: the defaults (the calibration's closest fit) against
+    # docs/model.md and the README quote these: the defaults (the calibration's fit) against
     # the paper's Table 2, 4.3 / 1.5 m/s^2; with the rigid lip's flip under the servo drive its
     # landing on the rigid stop dominates
     r = nominal_run
-    assert r["blade.ax_peak"][-1] == pytest.approx(4.7452, rel=1e-3)
-    assert r["blade.ay_peak"][-1] == pytest.approx(1.3199, rel=1e-3)
+    assert r["blade.ax_peak"][-1] == pytest.approx(4.6799, rel=1e-3)
+    assert r["blade.ay_peak"][-1] == pytest.approx(1.3068, rel=1e-3)
     assert r["blade.ax_peak"][-1] >= np.abs(r["blade.ax"]).max()
-    assert flip_run["blade.ax_peak"][-1] == pytest.approx(30.138, rel=1e-3)
-    assert flip_run["blade.ay_peak"][-1] == pytest.approx(30.624, rel=1e-3)
+    assert flip_run["blade.ax_peak"][-1] == pytest.approx(30.097, rel=1e-3)
+    assert flip_run["blade.ay_peak"][-1] == pytest.approx(30.705, rel=1e-3)
 
 
 def test_ideal_step_at_low_arm_force_lifts_the_blade():
@@ -248,11 +248,11 @@ def test_the_hot_loop_is_the_model_s_functions_at_every_substep(name):
     from each substep's start), every substep must give what the functions give from the same state:
     advance's every bit (state, forces, powers) and the hot loop's energy sum where no margin of
     event_margins fires, switch_substep's where one does; and stepping so must give the stepper's run
-    (every bit of the state, the counts).  Where the substeps are cut (in flight and after a switch,
-    scheme.fine_substeps), each of the r substeps of h/r is held so."""
+    (every bit of the state, the counts).  Where the substeps are cut (in flight, in the Stribeck zone of a slip and
+    after a switch, scheme.fine_substeps), each of the r substeps of h/r is held so."""
     from wiper_model import events
     from wiper_model.model import event_margins
-    from wiper_model.scheme import advance, fine_substeps
+    from wiper_model.scheme import advance, fine_slip_speed, fine_substeps
     from wiper_model.stepper import run_step, substeps
 
     p = WiperParameters(**SWITCH_RUNS[name])
@@ -261,7 +261,8 @@ def test_the_hot_loop_is_the_model_s_functions_at_every_substep(name):
     c, kind, dp, cap = st._c, st._kind, st._dp, events.MAX_EVENTS_PER_SUBSTEP
     dt = 1e-3
     n, h = substeps(dt, p.substep_s)
-    stops = taken = cut = 0
+    v_fine = fine_slip_speed(c)
+    stops = taken = cut = zone = 0
     modes = set()
     for k in range(1200):
         t, v = k * dt, square_command(k * dt, stroke_s=0.3)
@@ -276,8 +277,10 @@ def test_the_hot_loop_is_the_model_s_functions_at_every_substep(name):
             c, kind, dp, ds, st.mode, st.s, st.sg, st._st, st.N, st.P, st.Nc, *st._pw, acc, cnt, 0.0, 0.0, t, 0, h, v,
             None, cap)
         for i in range(n):
-            r = fine_substeps(c, h) if mode == FLIGHT or t + i * h < acc[4] else 1
+            in_zone = mode == SLIP and abs(x[5]) < v_fine
+            r = fine_substeps(c, h) if mode == FLIGHT or t + i * h < acc[4] or in_zone else 1
             cut += r > 1
+            zone += r > 1 and in_zone and not (mode == FLIGHT or t + i * h < acc[4])
             hr = h / r
             assert r == 1 or fine_substeps(c, hr) == 1  # so run_step takes a substep of hr as one
             for j in range(r):
@@ -308,8 +311,8 @@ def test_the_hot_loop_is_the_model_s_functions_at_every_substep(name):
         st.t_fine = acc[4]
         assert repr(st._st) == repr(ref._st) and (st.mode, st.n_slip, st.n_jump) == (ref.mode, ref.n_slip, ref.n_jump), k
     assert stops > 0 and taken > 10 * stops and len(modes) >= 2, (stops, taken, modes)
-    # the defaults' switches step no force (mu_0 = mu_s, no flight), so nothing there is cut
-    assert (cut == 0) == (name == "defaults"), cut
+    # the defaults' switches step no force (mu_0 = mu_s, no flight): only their Stribeck zone is cut
+    assert cut > 0 and (cut == zone) == (name == "defaults"), (cut, zone)
 
 
 def test_the_stribeck_cut_gives_the_curve_s_bits():

@@ -61,19 +61,34 @@ def advance(c, kind, dp, ds, mode, s, sg, st, h, v_cmd, t1):
 
 
 #: The accuracy rule of the cut substeps (docs/model.md, "Accuracy at the default substep"): in
-#: FLIGHT, and for one period of the arm's stick x-mode (:func:`fine_window`) after every switch at
-#: which a force steps (:func:`~wiper_model.events.switch_substep`) and every jump of the ideal drive's
-#: velocity, each substep ``h`` is taken as :func:`fine_substeps`
+#: FLIGHT, in SLIP while the lip tip's speed is in the Stribeck zone (:data:`SLIP_FINE`), and for one
+#: period of the arm's stick x-mode (:func:`fine_window`) after every switch at which a force steps
+#: (:func:`~wiper_model.events.switch_substep`) and every jump of the ideal drive's velocity, each
+#: substep ``h`` is taken as :func:`fine_substeps`
 #: equal substeps, so that the lip tip's rate ``sqrt(k_t/m_lip)`` times the cut substep is at most
 #: ``OMEGA_H_FINE`` (1.25e-5 s at the defaults: 8 cut substeps of the default 1e-4 s).
 OMEGA_H_FINE = 0.03
 
 
 def fine_substeps(c, h):
-    """How many equal substeps a substep ``h`` is cut into in flight and after a switch (1 where ``h`` is
+    """How many equal substeps a substep ``h`` is cut into where the rule cuts (1 where ``h`` is
     already fine enough)."""
     r = math.ceil(h * math.sqrt(c.k_t / c.m_l) / OMEGA_H_FINE - 1e-9)
     return r if r > 1 else 1
+
+
+#: The Stribeck zone of the accuracy rule, in Stribeck speeds ``v_s``: in SLIP, substeps are cut
+#: while the lip tip's speed is below ``SLIP_FINE v_s`` (:func:`fine_slip_speed`).  There the
+#: curve's falling slope is a negative damping ``N |dmu/dv|`` on the tip (up to 2e4 1/s over
+#: ``m_lip`` at the defaults): beyond ``2 v_s`` it is at most 8.5 % of its largest, and below the
+#: tip's damper ``c_t`` at the defaults' normal force.
+SLIP_FINE = 2.0
+
+
+def fine_slip_speed(c):
+    """The lip tip's slip speed (m/s) below which the substeps of SLIP are cut (0: never; the
+    curve falls only where ``mu_0 > mu_k``)."""
+    return SLIP_FINE * c.v_s if c.stribeck and c.mu_0 > c.mu_k else 0.0
 
 
 def fine_window(c):

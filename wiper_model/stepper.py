@@ -9,10 +9,11 @@ The compiled engine (:mod:`wiper_model.engine`) compiles this same function.
 The substep is at most ``solver.max_substep`` and at most ``OMEGA_H_MAX / omega_max`` of the
 current parameters (``WiperParameters.substep_s``), so no parameter inside its declared range
 can make the explicit scheme diverge.
-In FLIGHT, and for one period of the arm's stick x-mode after every switch at which a force steps
-and every jump of the ideal drive's velocity, each substep is cut into
-:func:`~wiper_model.scheme.fine_substeps` equal substeps (the accuracy rule of
-:data:`~wiper_model.scheme.OMEGA_H_FINE`; the end of the cut, ``t_fine``, is part of the state).
+In FLIGHT, in SLIP while the lip tip's speed is in the Stribeck zone
+(:func:`~wiper_model.scheme.fine_slip_speed`), and for one period of the arm's stick x-mode after
+every switch at which a force steps and every jump of the ideal drive's velocity, each substep is
+cut into :func:`~wiper_model.scheme.fine_substeps` equal substeps (the accuracy rule of
+:data:`~wiper_model.scheme.OMEGA_H_FINE`; the end of the window, ``t_fine``, is part of the state).
 
 The energy accounts (``energy.input``, ``energy.dissipated``) integrate the input and
 dissipated powers of :func:`~wiper_model.model.forces` with the trapezoidal rule over every
@@ -38,7 +39,7 @@ from .model import (
     lip_attitude, stored_energy,
 )
 from .outputs import OUTPUT_NAMES, OUTPUT_SPECS, OutputSpec, output_row
-from .scheme import advance, base, fine_substeps, fine_window
+from .scheme import advance, base, fine_slip_speed, fine_substeps, fine_window
 
 __all__ = ["WiperStepper", "OutputSpec", "OUTPUT_SPECS", "EVENT_TOL_S", "StepError", "run_step"]
 
@@ -70,8 +71,8 @@ def run_step(c, kind, dp, ds, mode, s, sg, st, N, P, Nc, pin0, pd0, acc, cnt, ax
     (tests/test_wiper_model.py holds it equal to them at every substep).  Over the substeps without
     a switch the energy accounts' trapezoids are summed as h (the sum of the end powers) + h/2 (the
     first p0 - the last p1).  A run of cut substeps (``n_cut`` substeps of ``hk / n_cut`` for each
-    substep ``hk``, in FLIGHT and up to ``t_fine``) is the same loop with ``h = hk / n_cut``; it ends at
-    the end of a substep of ``hk`` once ``t_fine`` is passed."""
+    substep ``hk``, in FLIGHT, in SLIP below ``v_fine`` and up to ``t_fine``) is the same loop with
+    ``h = hk / n_cut``; it ends at the end of a substep of ``hk`` where none of these holds."""
     (m_x, m_y, k_x, c_x, k_t, k_n, c_n, k_y, c_y, th, tg, F_x0, F_y0, mu_k, mu_0, mu_s, v_s, N_lo, N_hi,
      w_drive, zeta_drive, servo, stribeck, m_l, c_t, l, flip, sin_f, cos_f, tan_f, inv_v_s, k_a, k_c, v_cut,
      neck, k_0, k_s, eps_s, th_s, c_s) = c
@@ -81,8 +82,9 @@ def run_step(c, kind, dp, ds, mode, s, sg, st, N, P, Nc, pin0, pd0, acc, cnt, ax
         ax, ay, aE, N, P, Nc, pin0, pd0, phi = forces(c, mode, s, sg, x, vx, y, vy, xE, vE, xB, v_cmd, st[12])
         st = (x, vx, y, vy, xE, vE, xB, v_cmd, 0.0, ax, ay, aE, phi)
         acc = (acc[0], acc[1], acc[2], acc[3], t + fine_window(c))  # (the jump rings like a switch)
-    hk = h  # the substep; after a switch its cut of r_fine substeps h = hk / r_fine (scheme.fine_substeps)
+    hk = h  # the substep; where the rule cuts, r_fine substeps h = hk / r_fine (scheme.fine_substeps)
     r_fine = fine_substeps(c, hk)
+    v_fine = fine_slip_speed(c)
     ideal = kind == IDEAL
     servo_drive = kind == SERVO
     slope = tg != 0.0
@@ -93,7 +95,8 @@ def run_step(c, kind, dp, ds, mode, s, sg, st, N, P, Nc, pin0, pd0, acc, cnt, ax
     n_cut = i + 1
     while i < n:
         if j == 0:
-            n_cut = r_fine if mode == FLIGHT or t + i * hk < acc[4] else i - i + 1
+            n_cut = (r_fine if mode == FLIGHT or t + i * hk < acc[4] or mode == SLIP and abs(st[5]) < v_fine
+                     else i - i + 1)
         h = hk / n_cut
         h2 = 0.5 * h * h
         hh = 0.5 * h
@@ -245,7 +248,10 @@ def run_step(c, kind, dp, ds, mode, s, sg, st, N, P, Nc, pin0, pd0, acc, cnt, ax
             if j == n_cut:
                 j = 0
                 i += 1
-                if n_cut > 1 and not in_flight and not t + i * hk < acc[4]:
+                if in_slip and (vE if vE >= 0.0 else -vE) < v_fine:
+                    if n_cut < r_fine:
+                        break  # into the Stribeck zone: cut
+                elif n_cut > 1 and not in_flight and not t + i * hk < acc[4]:
                     break  # the cut ends: back to substeps of hk
         st = (x, vx, y, vy, xE, vE, xB, vB, aB, ax, ay, aE, phi)
         acc = (acc[0] + (h * sum_in + hh * (pin_a - pin0)), acc[1] + (h * sum_d + hh * (pd_a - pd0)), acc[2], acc[3],
