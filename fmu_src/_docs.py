@@ -240,7 +240,7 @@ paper's noise signal is the acceleration, its vibration signal the displacement)
 the contact mode, the lip's slip velocity and attitude, and the energy accounts
 (<code>energy.stored(t) - energy.stored(0) = energy.input - energy.dissipated</code>).
 Parameters carry their provenance (paper, calibrated, chosen, tuned) in their descriptions. The
-defaults are the calibration's closest fit to the paper's Table 2: the ramp drive with
+defaults are the calibration's fit to the paper's Table 2: the ramp drive with
 <code>drive.t_rev</code> = 0.267 s, the lip fixed on its stop, and fitted friction and damping;
 <code>blade.lip_model = 'flip'</code> turns the lip's flip on (where the contact angle acts through
 the lip's geometry).</p>

@@ -602,8 +602,10 @@ def profile_intervals(problem: "Problem", u_best, cost_best: float, width, step:
     by :data:`PROFILE_ITERATIONS` Gauss-Newton steps (every grid point of every parameter in one
     batch per step), and the interval where the profiled cost stays within
     :data:`PROFILE_DELTA_COST` of the best. ``{name: {"lo", "hi", "lo_open", "hi_open",
-    "profile": [[value, cost], ...]}}``; ``*_open``: the interval reaches the end of the grid
-    (the bound, or ``width``) without the cost rising that far."""
+    "profile": [[value, cost], ...], "below_best"}}``; ``*_open``: the interval reaches the end of the
+    grid (the bound, or ``width``) without the cost rising that far; ``below_best``: ``[value, cost]``
+    of the lowest profiled point where it is below ``cost_best`` (the best is then not the lowest
+    point of its neighbourhood), else None."""
     n = len(u_best)
     grid = []
     for j in range(n):
@@ -666,9 +668,12 @@ def profile_intervals(problem: "Problem", u_best, cost_best: float, width, step:
         lo_open, hi_open = lo_k == 0, hi_k == len(us) - 1
         u_lo = us[0] if lo_open else cross(lo_k, lo_k - 1)
         u_hi = us[-1] if hi_open else cross(hi_k, hi_k + 1)
+        k_low = int(np.argmin(cs))
+        below = [p.value(us[k_low]), float(cs[k_low])] if cs[k_low] < cost_best * (1.0 - 1e-9) else None
         out[p.name] = {"lo": p.value(u_lo), "hi": p.value(u_hi), "lo_open": bool(lo_open), "hi_open": bool(hi_open),
                        "delta_cost": PROFILE_DELTA_COST,
-                       "profile": [[p.value(a), c if math.isfinite(c) else None] for a, c in prof]}
+                       "profile": [[p.value(a), c if math.isfinite(c) else None] for a, c in prof],
+                       "below_best": below}
     return out
 
 
@@ -739,6 +744,11 @@ def calibrate(targets, free, base_names: dict, *, run_batch=None, starts: int = 
             side = " and ".join(s for s, o in (("below", iv["lo_open"]), ("above", iv["hi_open"])) if o)
             doc["warnings"].append(f"{name}: the profiled cost stays within {PROFILE_DELTA_COST:g} of the best "
                                    f"{side} the profiled range: the targets bound it only loosely there")
+        if iv["below_best"] is not None:
+            v, c = iv["below_best"]
+            doc["warnings"].append(f"{name}: its profile reaches cost {c:.5g} at {name} = {v:.6g} (the other free "
+                                   f"parameters re-fitted), below the best {doc['fit']['cost']:.5g}: the best is a "
+                                   f"local minimum; a fit started there (--set {name}={v:.6g}) may end lower")
     doc["fit"]["screened"] = {"points": len(screened), "best_costs": [c for _, c in screened[:8]]}
     doc["fit"]["interval"] = ("profile likelihood: each parameter on a grid of "
                               f"{PROFILE_POINTS} values, the others re-fitted by {PROFILE_ITERATIONS} Gauss-Newton "

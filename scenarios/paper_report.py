@@ -713,7 +713,7 @@ def _md_cell(text) -> str:
 
 
 def is_calibrated_fit(p) -> bool:
-    """True when the parameters ``p`` (``WiperParameters``) hold the calibration's closest fit."""
+    """True when the parameters ``p`` (``WiperParameters``) hold the calibration's fit."""
     from wiper_model.params import CALIBRATED_FIT
 
     names = p.to_names()
@@ -763,10 +763,11 @@ def _first_paragraph(runs, claims, cf) -> str:
             + f" the paper's {mag_rows[0]['paper']} / {mag_rows[1]['paper']}.")
     if is_calibrated_fit(p):
         para.append(
-            "**The defaults are the closest fit.** No setting we found gives both the paper's magnitudes and its "
-            "shaping benefit: the defaults are the calibration's closest fit to Table 2 (ramp drive, lip fixed on "
-            "its stop, fitted friction and damping; docs/model.md, \"Defaults from the calibration\"), so the "
-            "numbers above are the best agreement this model reaches. The paper's numbers fit this regime, a fixed "
+            "**The defaults are the calibration's fit.** No setting we found gives both the paper's magnitudes and its "
+            "shaping benefit: the defaults are the calibration's fit to Table 2 (ramp drive, lip fixed on "
+            "its stop, fitted friction and damping; docs/model.md, \"Defaults from the calibration\"), a local "
+            "minimum of a rough objective with lower points nearby that lead to the same conclusions, so the "
+            "numbers above are close to the best agreement this model reaches. The paper's numbers fit this regime, a fixed "
             "lip driven with acceleration steps: calibrated under an S-curve reversal the model matches the peaks "
             "but ZV cuts no spectral peak, under the paper's 30 cycles/min linkage not even the peaks come near, and "
             "with the compliant flip its peaks stay above the paper's (docs/model.md, \"Which regime the "

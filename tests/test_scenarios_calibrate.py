@@ -173,6 +173,22 @@ def test_profile_intervals_are_the_closed_form_ones_of_a_linear_problem():
     assert wide["a"]["lo_open"] and wide["a"]["hi_open"]
 
 
+def test_a_profile_that_passes_below_the_best_names_the_lower_point():
+    """A best point that is not the lowest of its neighbourhood (the rough objectives of stick-slip
+    have many): the profile finds the lower cost and says where; at the true optimum it does not."""
+    pr = _Linear([[20.0, 10.0], [0.0, 10.0], [5.0, 5.0]], [10.0, 4.0, 3.5])
+    u_opt = np.linalg.lstsq(pr.A, pr.b, rcond=None)[0]
+    f = pr.residuals_many([u_opt])[0]
+    at_opt = C.profile_intervals(pr, u_opt, 0.5 * float(f @ f), [0.1, 0.1], 1e-3)
+    assert all(iv["below_best"] is None for iv in at_opt.values())
+    off = u_opt + np.array([0.05, 0.0])  # "the best" of a fit that stopped short
+    g = pr.residuals_many([off])[0]
+    got = C.profile_intervals(pr, off, 0.5 * float(g @ g), [0.1, 0.1], 1e-3)
+    value, cost = got["a"]["below_best"]
+    assert cost < 0.5 * float(g @ g) and abs(value - u_opt[0]) < abs(off[0] - u_opt[0])
+    assert got["b"]["below_best"] is not None  # re-fitting a moves b's profile below too
+
+
 class _Fit:
     def __init__(self, x, cost):
         self.x, self.cost = np.array(x), cost
@@ -286,10 +302,20 @@ def test_a_spectrum_target_is_zero_at_its_own_trace_and_grows_away(tmp_path):
     assert np.size(pr.residual_vector(None)) == C._trace_len(targets[0])   # a failed run: every bin penalised
 
 
-def test_a_parameter_the_targets_do_not_see_is_warned_and_a_cut_fit_is_not_converged():
+def test_a_parameter_the_targets_do_not_see_is_warned_and_a_cut_fit_is_not_converged(monkeypatch):
     targets = [C.Target("peak_acceleration", "x", 12.0, 10.0, "t")]
     free = C.parse_free("drive.t_rev=0.05:0.2,contact.N_hi_frac=0.002:0.004", "ramp")
+    profiles = C.profile_intervals
+
+    def lower_on_t_rev(*a, **k):  # as if drive.t_rev's profile had passed below the best
+        out = profiles(*a, **k)
+        out["drive.t_rev"]["below_best"] = [0.125, 0.0]
+        return out
+
+    monkeypatch.setattr(C, "profile_intervals", lower_on_t_rev)
     doc = C.calibrate(targets, free, base_names(), run_batch=SM.CoreRuns(1), starts=1, max_evals=1, t_end=3.0)
+    assert any(w.startswith("drive.t_rev: its profile reaches cost 0 at drive.t_rev = 0.125") and
+               "--set drive.t_rev=0.125" in w for w in doc["warnings"]), doc["warnings"]
     assert doc["converged"] is False
     assert any(w.startswith("the fit did not converge") for w in doc["warnings"])
     w = doc["parameters"]["contact.N_hi_frac"].get("warning", "")

@@ -34,9 +34,9 @@ GLASS_SLOPE_MAX = 0.1
 LIP_MODELS = ("flip", "fixed", "rigid_flip")
 
 #: Provenance of the defaults taken from the calibration (PARAMETER_SPECS' sources).
-_CAL = "calibrated: the closest fit to Table 2 (docs/model.md, 'Defaults from the calibration')"
+_CAL = "calibrated: the fit to Table 2 (docs/model.md, 'Defaults from the calibration')"
 
-#: The calibration's closest fit to the paper's Table 2 (docs/model.md, "Defaults from the calibration"),
+#: The calibration's fit to the paper's Table 2 (docs/model.md, "Defaults from the calibration"),
 #: by structured name: the provenance of the defaults that differ from v2's choices. Reproduced by
 #: ``wiper-cosim calibrate --target paper --set drive.model=ramp --set blade.lip_model=fixed --free
 #: drive.t_rev,contact.mu_s,contact.stribeck_ratio,contact.v_s,arm.zeta_x,contact.zeta_n,blade.zeta_lip,contact.angle
