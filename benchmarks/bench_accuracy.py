@@ -1,4 +1,4 @@
-"""Accuracy at the default substep: the energy balance and the substep convergence of event counts and peaks, for the defaults, the servo, the ideal step, the ideal step at 2 N and high friction, each with the lip fixed, with the compliant flip and with the rigid flip.
+"""Accuracy at the default substep: the energy balance and the substep convergence of event counts and peaks, for the defaults (the ramp), the S-curve, the linkage, the servo, the ideal step, the ideal step at 2 N and high friction, each with the lip fixed, with the compliant flip and with the rigid flip.
 
     python benchmarks/bench_accuracy.py [--t-end 20] [--cases defaults,ideal]
 
@@ -29,10 +29,13 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from wiper_model import WiperParameters, scheme, simulate, square_command  # noqa: E402
+from _cli import pick  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 #: case name -> WiperParameters overrides (on the defaults).
 CASES = {
     "defaults": {},
+    "scurve": {"drive_model": "scurve"},
+    "linkage": {"drive_model": "linkage"},
     "servo": {"drive_model": "servo"},
     "ideal": {"drive_model": "ideal"},
     "ideal_2N": {"drive_model": "ideal", "F0": 2.0},
@@ -59,10 +62,7 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=20.0, help="simulated span of each run (s)")
     ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, from {', '.join(CASES)}")
     args = ap.parse_args(argv)
-    names = [c for c in args.cases.split(",") if c]
-    bad = [c for c in names if c not in CASES]
-    if bad:
-        ap.error(f"--cases: unknown case {bad[0]!r}; choose from {', '.join(CASES)}")
+    names = pick(ap, "--cases", args.cases, CASES, "case")
     print(f"{args.t_end:g} s runs, 1 ms outputs; h = the default substep, h/2 half of it")
     print(f"{'case':14s} {'lip':10s} {'h (s)':>8s} {'energy':>9s}  {'slips h, h/2':>13s} {'jumps h, h/2':>13s} "
           f"{'counts chg':>10s}  {'peak ax h, h/2':>17s} {'peak ay h, h/2':>17s} {'peaks chg':>9s}  "

@@ -21,6 +21,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from scenarios.calibrate import run_calibration  # noqa: E402
+from _cli import pick  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 DAMPING = "arm.zeta_x,contact.zeta_n"
 #: regime -> (fixed settings, free parameters)
@@ -45,10 +46,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     ap.add_argument("--regimes", default=",".join(REGIMES), help=f"comma-separated, from {', '.join(REGIMES)}")
     args = ap.parse_args(argv)
-    names = [r for r in args.regimes.split(",") if r]
-    bad = [r for r in names if r not in REGIMES]
-    if bad:
-        ap.error(f"--regimes: unknown regime {bad[0]!r}; choose from {', '.join(REGIMES)}")
+    names = pick(ap, "--regimes", args.regimes, REGIMES, "regime")
     for name in names:
         sets, free = REGIMES[name]
         doc = run_calibration("paper", free=free, sets=tuple(sets.items()), workers=args.workers)
